@@ -2,14 +2,21 @@
 
 Baseline: scipy ``least_squares`` (trust region) around a CVODES simulation of the same smooth
 model, with a finite-difference Jacobian, on the same residuals (weighted data, priors,
-smoothness) and the same scaled parameters z. Both start from the default car. The run is
-simulated by the smooth model from a perturbed car (tuner.identify.synthetic.perturbed_truth)
-with logger noise. Costs are compared on one yardstick: the baseline's residuals (CVODES) at
-each method's fitted z.
+smoothness) and the same scaled parameters z. Both start from the default car. Costs are
+compared on one yardstick: the baseline's residuals (CVODES, tolerance 1e-8) at each method's
+fitted z.
 
-    python benchmarks/identify.py               # 41 free parameters, one run
-    python benchmarks/identify.py --coverage 5  # also: 95 % interval coverage over 5 seeds
-    python benchmarks/identify.py --hessians    # also: Gauss-Newton against exact Hessian
+By default the run is a bundled reference run (SYNTHETIC: the switched model plus effects the
+smooth model lacks, datasets/README.md), fitted as the reference fits are: clutch friction
+table, aero, timers, engine multiplier (nodes every 0.5 s) and sensor lag, 49 free parameters,
+the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a run simulated by
+the smooth model itself from a perturbed car (no model error), 41 free parameters.
+
+    python benchmarks/identify.py                 # ref01
+    python benchmarks/identify.py --run all       # every bundled reference run
+    python benchmarks/identify.py --synthetic 2   # a smooth-model run, noise seed 2
+    python benchmarks/identify.py --coverage 5    # also: 95 % interval coverage over 5 seeds
+    python benchmarks/identify.py --hessians      # also: Gauss-Newton against exact Hessian
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import pandas as pd
 from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -29,8 +37,12 @@ import model  # noqa: E402
 from tuner.identify import problem as pb  # noqa: E402
 from tuner.identify.fit import fit  # noqa: E402
 from tuner.identify.synthetic import perturbed_truth, synthetic_run, true_values  # noqa: E402
+from tuner.runs import load_run  # noqa: E402
 
-GROUPS = "clutch_mu,aero,timers,finger_weights,engine_multiplier"
+GROUPS = "clutch_mu,aero,timers,finger_weights,engine_multiplier"  # the synthetic case
+REF_GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"  # the reference fits
+REF_FIT = {"multiplier_step_s": 0.5, "skip_start_s": 0.05}
+RUNS = Path(__file__).resolve().parents[1] / "datasets" / "runs"
 
 
 def scaled_integrator(rn, grid: np.ndarray) -> ca.Function:
@@ -70,14 +82,22 @@ def shooting_residuals(prob: pb.Problem):
     return r
 
 
-def benchmark(seed: int = 1) -> dict:
+def synthetic_case(seed: int):
+    """(run, groups, fit options, truth) of the smooth-model case."""
     truth = perturbed_truth()
-    prior = model.ParameterSet.load()
     run = synthetic_run(truth, noise_seed=seed, name=f"bench_seed{seed}")
-    run.setup = prior.setup  # the fit starts from the default tune-up
+    run.setup = model.ParameterSet.load().setup  # the fit starts from the default tune-up
+    return run, GROUPS, {}, truth
+
+
+def benchmark(run, groups: str, fit_opts: dict, truth=None) -> dict:
+    """Fit ``run`` both ways; print and return the figures."""
+    print(f"--- {run.name}")
     t0 = time.perf_counter()
-    res = fit([run], GROUPS, log=print)
+    res = fit([run], groups, log=print, **fit_opts)
     ours_s = time.perf_counter() - t0
+    if not res.success:
+        raise SystemExit(f"{run.name}: our fit did not converge ({res.status})")
     prob = res.problem
     r = shooting_residuals(prob)
     lb = np.array([f.lo for f in prob.free])
@@ -89,22 +109,23 @@ def benchmark(seed: int = 1) -> dict:
     base_s = time.perf_counter() - t0
     cost_ours = 0.5 * float(np.sum(r(res.z) ** 2))
     cost_base = 0.5 * float(np.sum(r(ss.x) ** 2))
-    tv = true_values(res, truth, prior)
-    lo, hi = res.interval95()
-    out = {"n_free": prob.n_z, "ours_s": ours_s, "ours_cost_collocation": res.cost,
-           "ours_cost": cost_ours, "ours_iterations": res.iterations, "base_s": base_s,
-           "base_cost": cost_base, "base_nfev": int(ss.nfev), "base_status": ss.message,
-           "ratio": base_s / ours_s, "coverage": float(np.mean((lo <= tv) & (tv <= hi)))}
+    out = {"run": run.name, "n_free": prob.n_z, "ours_s": ours_s, "ours_cost": cost_ours,
+           "ours_cost_collocation": res.cost_collocation, "ours_iterations": res.iterations,
+           "base_s": base_s, "base_cost": cost_base, "base_nfev": int(ss.nfev),
+           "base_status": ss.message, "speedup": base_s / ours_s,
+           "cost_ratio": cost_ours / cost_base}
+    if truth is not None:
+        tv = true_values(res, truth, model.ParameterSet.load())
+        lo, hi = res.interval95()
+        out["coverage"] = float(np.mean((lo <= tv) & (tv <= hi)))
     print(f"direct collocation (ours): {ours_s:7.2f} s  cost {cost_ours:10.4f} "
-          f"(collocation {res.cost:.4f}), {res.iterations} IPOPT iterations, "
-          f"{prob.n_z} free parameters; " + ", ".join(f"{k} {v:.2f}" for k, v in
-                                                      res.timing.items()))
+          f"(collocation optimum {res.cost_collocation:.4f}), {res.iterations} IPOPT "
+          f"iterations, {prob.n_z} free parameters; "
+          + ", ".join(f"{k} {v:.2f}" for k, v in res.timing.items()))
     print(f"single shooting (peer):    {base_s:7.2f} s  cost {cost_base:10.4f}, "
           f"{ss.nfev} residual evaluations + FD Jacobians ({ss.message})")
-    fit_s = res.timing["setup_s"] + res.timing["solve_s"]
     print(f"ratio (peer / ours): {base_s / ours_s:.1f}x faster end to end (ours includes the "
-          f"covariance, {res.timing['covariance_s']:.2f} s), {base_s / fit_s:.1f}x fit to fit; "
-          f"cost ours/peer {cost_ours / cost_base:.4f}")
+          f"polish and the covariance); cost ours/peer {cost_ours / cost_base:.5f}")
     return out
 
 
@@ -144,13 +165,32 @@ def compare_hessians(seed: int = 1) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--run", default="ref01",
+                    help="a bundled reference run (name prefix, e.g. ref04) or 'all'")
+    ap.add_argument("--synthetic", type=int, metavar="SEED",
+                    help="fit a smooth-model run with this noise seed instead")
     ap.add_argument("--coverage", type=int, default=0, metavar="N")
     ap.add_argument("--hessians", action="store_true", help="also compare the IPOPT Hessians")
     a = ap.parse_args()
-    benchmark(a.seed)
+    rows = []
+    if a.synthetic is not None:
+        rows.append(benchmark(*synthetic_case(a.synthetic)))
+    else:
+        files = sorted(p for p in RUNS.iterdir() if p.suffix in (".csv", ".parquet")
+                       and (a.run == "all" or p.name.startswith(a.run)))
+        if not files:
+            raise SystemExit(f"no bundled run matches {a.run!r}")
+        for path in files:
+            rows.append(benchmark(load_run(path), REF_GROUPS, REF_FIT))
+    df = pd.DataFrame(rows)
+    print()
+    print(df[["run", "n_free", "ours_s", "base_s", "speedup", "ours_cost", "base_cost",
+              "cost_ratio"]].to_string(index=False, float_format=lambda v: f"{v:.5g}"))
+    ok = (df.ours_s <= 60.0) & (df.speedup >= 10.0) & (df.cost_ratio <= 1.0)
+    print(f"target (ours <= 60 s, >= 10x faster, cost <= peer's): met on {int(ok.sum())} of "
+          f"{len(df)}")
     if a.hessians:
-        compare_hessians(a.seed)
+        compare_hessians(a.synthetic or 1)
     if a.coverage:
         coverage(a.coverage)
 

@@ -42,21 +42,32 @@ def _to_scipy(M: ca.DM) -> sp.csc_matrix:
     return sp.csc_matrix((np.asarray(M.nonzeros()), (rows, cols)), shape=M.shape)
 
 
-def covariance(prob: Problem, w: np.ndarray, sharp: np.ndarray) -> Covariance:
+def reduced_jacobian(prob: Problem, w: np.ndarray, sharp: np.ndarray) -> np.ndarray:
+    """dR/dz (all residual rows: data, prior, smoothness) with the states eliminated through
+    the collocation equations at ``w``: J = R_z - R_X G_X^-1 G_z."""
     from .solve import constraint_jacobian, residual_jacobian
 
     ex = prob.extras
-    wsym, ssym = ex["w"], ex["sharp"]
     eq_rows = np.flatnonzero(prob.g_eq)
     if "jac_g" not in ex:
         ex["jac_g"] = constraint_jacobian(prob)
+    if "jac_R" not in ex:
+        ex["jac_R"] = ca.Function("jac_R", [ex["w"], ex["sharp"]], [residual_jacobian(prob)])
     JG = _to_scipy(ex["jac_g"](w, sharp)[1]).tocsr()[eq_rows]
-    JR = _to_scipy(ca.Function("jac_R", [wsym, ssym], [residual_jacobian(prob)])(w, sharp))
+    JR = _to_scipy(ex["jac_R"](w, sharp))
     nz = prob.n_z
     GX, Gz = JG[:, nz:].tocsc(), JG[:, :nz].toarray()
     RX, Rz = JR[:, nz:].tocsr(), JR[:, :nz].toarray()
     dXdz = -spla.splu(GX).solve(Gz)
-    J = Rz + RX @ dXdz
+    return Rz + RX @ dXdz
+
+
+def covariance(prob: Problem, w: np.ndarray, sharp: np.ndarray,
+               J: np.ndarray | None = None) -> Covariance:
+    """The Laplace posterior covariance (J^T J)^-1 from the reduced Jacobian ``J`` (computed
+    at ``w`` when not given)."""
+    if J is None:
+        J = reduced_jacobian(prob, w, sharp)
     info = J.T @ J
     try:
         cov = np.linalg.inv(info)

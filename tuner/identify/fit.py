@@ -12,6 +12,7 @@ import model
 from tuner.errors import UserError
 
 from . import covariance as cov_mod
+from . import polish as polish_mod
 from . import problem, solve, start
 from .result import FitResult, make_result
 
@@ -89,7 +90,7 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
         homotopy: tuple[float, ...] = (8.0, 3.0, 1.0), max_iter: int = 150,
         prior_scale: float = 1.0, with_covariance: bool = True,
         multiplier_step_s: float | None = None, skip_start_s: float = 0.0,
-        smooth_sd: float = 0.02,
+        smooth_sd: float = 0.02, polish: bool = True,
         log: Callable[[str], None] | None = print) -> FitResult:
     """Fit the free groups to one or several runs (objects with ``name``, ``data``,
     ``window`` and optionally ``setup``, ``track``, ``car``).
@@ -98,7 +99,9 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     nodes this far apart (the fitted car keeps the finer table). ``skip_start_s``: samples in
     the first seconds after the hit are not fitted (the collocation still starts at the hit);
     the hit found by a loader is a few ms off and the clutch take-up there is the least
-    faithful part of the smooth model."""
+    faithful part of the smooth model. ``polish``: after convergence, Gauss-Newton steps on
+    the simulated model remove the collocation's discretisation bias (``polish.py``); the
+    result is kept only when it lowers the simulated cost."""
     t0 = time.perf_counter()
     groups = parse_groups(free)
     params = [run_params(r, car) for r in runs]
@@ -123,16 +126,24 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
             f"variables, {prob.n_data} observations, hessian {hessian}")
     t1 = time.perf_counter()
     sol = solve.solve(prob, hessian=hessian, homotopy=homotopy, max_iter=max_iter, log=log)
+    J = None
+    if polish and sol.success:
+        pol = polish_mod.polish(prob, sol.w[: prob.n_z], sol.sharp)
+        if log:
+            log(pol.line())
+        if pol.improved:
+            sol.w, sol.polish, J = pol.w, pol, pol.J
     t2 = time.perf_counter()
     cov = None
     if with_covariance and sol.success:
-        cov = cov_mod.covariance(prob, sol.w, sol.sharp)
+        cov = cov_mod.covariance(prob, sol.w, sol.sharp, J=J)
     t3 = time.perf_counter()
     res = make_result(prob, sol, cov, time.perf_counter() - t0, hessian)
     if not sol.success:
         res.warnings += smoke_diagnosis(prob)
     res.problem = prob  # for diagnostics and the validation helpers
-    res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "ipopt_s": sum(
+    res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": (
+        sol.polish.wall_s if sol.polish else 0.0), "ipopt_s": sum(
         s.wall_s for s in sol.stages), "covariance_s": t3 - t2,
         "result_s": time.perf_counter() - t3}
     return res

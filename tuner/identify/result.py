@@ -89,6 +89,8 @@ class FitResult:
     sd_z: np.ndarray | None = None
     hessian: str = "gn-exact"
     kinds: list[str] = field(default_factory=list)
+    cost_collocation: float = float("nan")  # the collocation optimum's own cost
+    polished: bool = False  # cost, values and residuals are of the simulated model
 
     @property
     def params(self) -> dict[str, float]:
@@ -130,6 +132,7 @@ class FitResult:
     def to_json(self) -> dict:
         return {"status": self.status, "success": self.success, "params": self.params,
                 "stderr": self.stderrs, "rms": self.rms(), "cost": self.cost,
+                "cost_collocation": self.cost_collocation, "polished": self.polished,
                 "iterations": self.iterations, "wall_s": self.wall_s,
                 "hessian": self.hessian, "warnings": self.warnings,
                 "stages": [s.__dict__ for s in self.stages],
@@ -190,8 +193,11 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
         except model.ModelInputError:
             ps_fit = rn.data.ps
         d = rn.data
-        X = sol.w[rn.w_slice].reshape((rn.m.nx, rn.mesh.n_points), order="F")
-        xs = (X @ rn.mesh.sample_matrix(d.t_s).toarray()) * rn.x_scale[:, None]
+        if sol.polish is not None:  # the simulated states themselves
+            xs = sol.polish.sample_states[r] * rn.x_scale[:, None]
+        else:  # the collocation polynomials at the sample times
+            X = sol.w[rn.w_slice].reshape((rn.m.nx, rn.mesh.n_points), order="F")
+            xs = (X @ rn.mesh.sample_matrix(d.t_s).toarray()) * rn.x_scale[:, None]
         ys = outputs_at(rn.m, xs, p, d.t_s)
         rows = [rn.m.outputs.index(c) for c in d.channels]
         at = pd.DataFrame(ys[rows].T, columns=d.channels)
@@ -222,4 +228,4 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
     return FitResult(sol.status, sol.success, [f.name for f in prob.free], values, stderr,
                      prior_vals, prior_sd, [f.unit for f in prob.free], corr, sol.cost,
                      sol.iterations, wall_s, sol.stages, runs, warnings, z, sd_z, hessian,
-                     [f.kind for f in prob.free])
+                     [f.kind for f in prob.free], sol.cost_collocation, sol.polish is not None)

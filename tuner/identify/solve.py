@@ -12,6 +12,7 @@ import numpy as np
 
 import model
 
+from .polish import Polish
 from .problem import Problem, sharpness_vector
 
 OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -47,6 +48,7 @@ class Solution:
     stages: list[Stage] = field(default_factory=list)
     sharp: np.ndarray | None = None
     build_s: float = 0.0
+    polish: Polish | None = None  # set when the simulation polish lowered the cost
 
     @property
     def success(self) -> bool:
@@ -58,8 +60,13 @@ class Solution:
         return sum(s.iterations for s in self.stages)
 
     @property
-    def cost(self) -> float:
+    def cost_collocation(self) -> float:
         return self.stages[-1].cost if self.stages else float("nan")
+
+    @property
+    def cost(self) -> float:
+        """The final cost: of the simulated model after a polish, else the collocation's."""
+        return self.polish.cost if self.polish is not None else self.cost_collocation
 
     @property
     def status(self) -> str:

@@ -1,0 +1,78 @@
+"""The polish on the simulated model: on a coarse mesh (large discretisation bias) it lowers the
+cost a CVODES simulation gives, its residuals are those of an independent forward simulation,
+and the residual RMS a polished fit reports are those of the fitted car simulated again."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import model
+from tuner.identify import polish, problem, solve
+from tuner.identify.fit import fit, run_params
+from tuner.identify.synthetic import synthetic_run
+from tuner.identify.transcription import outputs_at, simulate_states
+
+TRUE_DRAG = 0.72
+
+
+@pytest.fixture(scope="module")
+def run():
+    ps = model.ParameterSet.load()
+    r = synthetic_run(ps.set("car.aero.drag_coefficient", TRUE_DRAG), t_end_s=0.6,
+                      noise_seed=3)
+    r.setup = ps.setup
+    return r
+
+
+@pytest.fixture(scope="module")
+def solved(run):
+    d = problem.run_data(run, run_params(run, None))
+    prob = problem.build([d], ["timers", "aero", "finger_weights"], intervals_per_s=10,
+                         start_refine_s=0.0)
+    sol = solve.solve(prob, log=None)
+    assert sol.success, sol.status
+    return prob, sol
+
+
+def _forward_cost(prob, z, sharp) -> float:
+    """0.5 |R|^2 from transcription.simulate_states (its own CVODES) and the model outputs."""
+    rn = prob.runs[0]
+    d = rn.data
+    p = prob.p_of(z, 0, sharp)
+    ys = outputs_at(rn.m, simulate_states(rn.m, p, d.t_s, rtol=1e-10, atol=1e-10), p, d.t_s)
+    y = ys[[rn.m.outputs.index(c) for c in d.channels]].ravel(order="F")[rn.obs_idx]
+    R = np.concatenate([(y - rn.ymeas) / rn.sig_vec,
+                        z / np.array([f.prior_sd for f in prob.free]), prob.smooth_rows @ z])
+    return 0.5 * float(R @ R)
+
+
+def test_simulated_residuals_match_an_independent_simulation(solved):
+    prob, sol = solved
+    z = sol.w[: prob.n_z]
+    R, w, xs = polish.simulate(prob, z, sol.sharp)
+    assert len(R) == len(np.asarray(prob.residual_fn(sol.w, sol.sharp)).ravel())
+    assert 0.5 * R @ R == pytest.approx(_forward_cost(prob, z, sol.sharp), rel=1e-5)
+
+
+def test_polish_lowers_the_simulated_cost_on_a_coarse_mesh(solved):
+    prob, sol = solved
+    z = sol.w[: prob.n_z]
+    pol = polish.polish(prob, z, sol.sharp)
+    assert pol.improved, pol.line()
+    # the collocation optimum, scored by the simulation, against the polished point
+    assert pol.cost_start == pytest.approx(_forward_cost(prob, z, sol.sharp), rel=1e-5)
+    assert pol.cost == pytest.approx(_forward_cost(prob, pol.z, sol.sharp), rel=1e-5)
+    assert pol.cost < pol.cost_start - 1e-3 * abs(pol.cost_start)
+    assert pol.J.shape == (prob.n_data + prob.n_z + prob.smooth_rows.shape[0], prob.n_z)
+
+
+def test_polished_fit_reports_the_residuals_of_its_simulated_car(run):
+    res = fit([run], "timers,aero,finger_weights", intervals_per_s=10, log=None)
+    assert res.success and res.polished
+    rf = res.runs[0]
+    sim = model.simulate(rf.params, "smooth", t_end_s=0.6, rate_hz=100.0)
+    for c, v in rf.rms.items():
+        fitted = np.interp(rf.measured["time_s"], sim.data["time_s"], sim.data[c])
+        rms = float(np.sqrt(np.nanmean((fitted - rf.measured[c].to_numpy()) ** 2)))
+        assert rms == pytest.approx(v, rel=2e-3), c
