@@ -8,9 +8,10 @@ fitted z.
 
 By default the run is a bundled reference run (SYNTHETIC: the switched model plus effects the
 smooth model lacks, datasets/README.md), fitted as the reference fits are: clutch friction
-table, aero, timers, engine multiplier (nodes every 0.5 s) and sensor lag, 49 free parameters,
-the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a run simulated by
-the smooth model itself from a perturbed car (no model error), 41 free parameters.
+table, aero, timers, engine multiplier (nodes every 0.5 s), sensor lag and finger levers, 51
+free parameters, the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a
+run simulated by the smooth model itself from a perturbed car (no model error), 41 free
+parameters.
 
     python benchmarks/identify.py                 # ref01
     python benchmarks/identify.py --run all       # every bundled reference run
@@ -40,7 +41,7 @@ from tuner.identify.synthetic import perturbed_truth, synthetic_run, true_values
 from tuner.runs import load_run  # noqa: E402
 
 GROUPS = "clutch_mu,aero,timers,finger_weights,engine_multiplier"  # the synthetic case
-REF_GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"  # the reference fits
+REF_GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag,finger_mass"  # the reference fits
 REF_FIT = {"multiplier_step_s": 0.5, "skip_start_s": 0.05}
 RUNS = Path(__file__).resolve().parents[1] / "datasets" / "runs"
 
@@ -184,8 +185,10 @@ def main() -> None:
             rows.append(benchmark(load_run(path), REF_GROUPS, REF_FIT))
     df = pd.DataFrame(rows)
     print()
-    print(df[["run", "n_free", "ours_s", "base_s", "speedup", "ours_cost", "base_cost",
-              "cost_ratio"]].to_string(index=False, float_format=lambda v: f"{v:.5g}"))
+    fmt = {"ours_s": "{:.2f}", "base_s": "{:.2f}", "speedup": "{:.1f}", "ours_cost": "{:.3f}",
+           "base_cost": "{:.3f}", "cost_ratio": "{:.5f}"}
+    print(df[["run", "n_free", *fmt]].to_string(
+        index=False, formatters={k: v.format for k, v in fmt.items()}))
     ok = (df.ours_s <= 60.0) & (df.speedup >= 10.0) & (df.cost_ratio <= 1.0)
     print(f"target (ours <= 60 s, >= 10x faster, cost <= peer's): met on {int(ok.sum())} of "
           f"{len(df)}")

@@ -20,7 +20,7 @@ RUNS = ROOT / "datasets" / "runs"
 TRUTH = ROOT / "datasets" / "truth"
 pytestmark = pytest.mark.skipif(not (TRUTH / "true_car.toml").is_file(),
                                 reason="reference runs not generated")
-GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"
+GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag,finger_mass"
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +30,42 @@ def ref01():
     return run, res
 
 
+_TO_SI = {"rpm": np.pi / 30.0, "mph": 0.44704, "g": 9.80665, "psi": 6894.757293168}
+
+
+def injected_noise() -> dict[str, float]:
+    """The white noise the dataset script added per channel (SI); for most channels half the
+    facts.md residual scales the fit uses as sigma."""
+    noise = read_toml(TRUTH / "runs.toml")["noise"]
+    return {c: v["std"] * _TO_SI[v["unit"]] for c, v in noise.items() if v["unit"] in _TO_SI}
+
+
+def assert_residuals_at_the_noise(res):
+    """Residual RMS per channel at most 1.5 x the noise actually injected (stricter than 1.5 x
+    the fit's sigma)."""
+    rf = res.runs[0]
+    noise = injected_noise()
+    for c, v in rf.rms.items():
+        assert v <= 1.5 * noise[c], (rf.name, c, v / noise[c])
+
+
 def test_reference_fit_residuals_at_the_noise(ref01):
     run, res = ref01
     assert res.success, res.status
-    rf = res.runs[0]
-    for c, v in rf.rms.items():
-        assert v <= 1.5 * rf.sigma[c], (c, v / rf.sigma[c])
+    assert_residuals_at_the_noise(res)
+
+
+def test_reference_fit_finds_the_secondary_levers(ref01):
+    """The truth's finger levers are heavier than the car file's (primary x1.0625, secondary
+    x1.0517); the secondaries, released last, against the highest engine speeds, are
+    separated from the friction table."""
+    _, res = ref01
+    true_car = read_toml(TRUTH / "true_car.toml")
+    prior = model.ParameterSet.load()
+    sec = [i for i, f in enumerate(prior.car["clutch"]["finger"]) if f["group"] == "secondary"]
+    truth = (true_car["clutch"]["finger"][sec[0]]["base_mass_kg"]
+             / prior.car["clutch"]["finger"][sec[0]]["base_mass_kg"])
+    assert res.params["finger_mass.secondary"] == pytest.approx(truth, rel=0.02)
 
 
 def test_reference_fit_against_truth(ref01):
@@ -92,13 +122,15 @@ def test_held_out_reference_run(ref01):
 def test_fit_converges_where_the_prior_car_smokes_the_tyres(name):
     """On these grip-0.95 setups the default car smokes the tyres while the logs hook up: the
     fit first levels the clutch friction table by forward simulations (tuner.identify.start),
-    then converges, with the timers and the drag within 10 % of the truth."""
+    then converges, with the residuals at the noise and the timers and the drag within 10 % of
+    the truth."""
     run = load_run(RUNS / name)
     prior = fit_params(run)
     assert model.simulate(prior, t_end_s=run.window[1]).metrics(shake=False)[
         "peak_tyre_slip"] > 0.5  # the premise: the prior is in smoke
     res = fit([run], GROUPS, multiplier_step_s=0.5, skip_start_s=0.05, log=None)
     assert res.success, res.status
+    assert_residuals_at_the_noise(res)
     true_car = read_toml(TRUTH / "true_car.toml")
     assert res.params["car.aero.drag_coefficient"] == pytest.approx(
         true_car["aero"]["drag_coefficient"], rel=0.10)

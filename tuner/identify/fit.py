@@ -126,7 +126,7 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
             f"variables, {prob.n_data} observations, hessian {hessian}")
     t1 = time.perf_counter()
     sol = solve.solve(prob, hessian=hessian, homotopy=homotopy, max_iter=max_iter, log=log)
-    J = None
+    J, pol = None, None
     if polish and sol.success:
         pol = polish_mod.polish(prob, sol.w[: prob.n_z], sol.sharp)
         if log:
@@ -143,7 +143,7 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
         res.warnings += smoke_diagnosis(prob)
     res.problem = prob  # for diagnostics and the validation helpers
     res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": (
-        sol.polish.wall_s if sol.polish else 0.0), "ipopt_s": sum(
+        pol.wall_s if pol else 0.0), "ipopt_s": sum(
         s.wall_s for s in sol.stages), "covariance_s": t3 - t2,
         "result_s": time.perf_counter() - t3}
     return res
