@@ -8,8 +8,8 @@ fitted z.
 
 By default the run is a bundled reference run (SYNTHETIC: the switched model plus effects the
 smooth model lacks, datasets/README.md), fitted as the reference fits are: clutch friction
-table, aero, timers, engine multiplier (nodes every 0.5 s), sensor lag and finger levers, 51
-free parameters, the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a
+table, aero, timers, engine multiplier (nodes every 0.5 s) and sensor lag, 49 free
+parameters, the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a
 run simulated by the smooth model itself from a perturbed car (no model error), 41 free
 parameters.
 
@@ -41,7 +41,7 @@ from tuner.identify.synthetic import perturbed_truth, synthetic_run, true_values
 from tuner.runs import load_run  # noqa: E402
 
 GROUPS = "clutch_mu,aero,timers,finger_weights,engine_multiplier"  # the synthetic case
-REF_GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag,finger_mass"  # the reference fits
+REF_GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"  # the reference fits
 REF_FIT = {"multiplier_step_s": 0.5, "skip_start_s": 0.05}
 RUNS = Path(__file__).resolve().parents[1] / "datasets" / "runs"
 

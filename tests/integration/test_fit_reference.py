@@ -20,7 +20,8 @@ RUNS = ROOT / "datasets" / "runs"
 TRUTH = ROOT / "datasets" / "truth"
 pytestmark = pytest.mark.skipif(not (TRUTH / "true_car.toml").is_file(),
                                 reason="reference runs not generated")
-GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag,finger_mass"
+GROUPS = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"
+LEVER_GROUPS = GROUPS + ",finger_mass"  # the truth's finger levers differ from the car file's
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +41,13 @@ def injected_noise() -> dict[str, float]:
     return {c: v["std"] * _TO_SI[v["unit"]] for c, v in noise.items() if v["unit"] in _TO_SI}
 
 
-def assert_residuals_at_the_noise(res):
-    """Residual RMS per channel at most 1.5 x the noise actually injected (stricter than 1.5 x
-    the fit's sigma)."""
+def assert_residuals_at_the_noise(res, noise: dict[str, float] | None = None):
+    """Residual RMS per channel at most 1.5 x the noise level: by default the logger noise the
+    fit uses as sigma (facts.md), or the given one."""
     rf = res.runs[0]
-    noise = injected_noise()
     for c, v in rf.rms.items():
-        assert v <= 1.5 * noise[c], (rf.name, c, v / noise[c])
+        level = rf.sigma[c] if noise is None else noise[c]
+        assert v <= 1.5 * level, (rf.name, c, v / level)
 
 
 def test_reference_fit_residuals_at_the_noise(ref01):
@@ -55,11 +56,25 @@ def test_reference_fit_residuals_at_the_noise(ref01):
     assert_residuals_at_the_noise(res)
 
 
-def test_reference_fit_finds_the_secondary_levers(ref01):
+@pytest.fixture(scope="module")
+def ref01_levers():
+    run = load_run(RUNS / "ref01_santa_pod_baseline.csv")
+    return fit([run], LEVER_GROUPS, multiplier_step_s=0.5, skip_start_s=0.05, log=None)
+
+
+def test_with_the_levers_free_residuals_at_the_injected_noise(ref01_levers):
+    """With the finger levers free the residuals come down to the white noise the dataset
+    script injected (half the fit's sigma on the speeds and acceleration): the smooth model
+    leaves no visible model error on this run."""
+    assert ref01_levers.success, ref01_levers.status
+    assert_residuals_at_the_noise(ref01_levers, injected_noise())
+
+
+def test_with_the_levers_free_the_secondaries_come_back(ref01_levers):
     """The truth's finger levers are heavier than the car file's (primary x1.0625, secondary
     x1.0517); the secondaries, released last, against the highest engine speeds, are
     separated from the friction table."""
-    _, res = ref01
+    res = ref01_levers
     true_car = read_toml(TRUTH / "true_car.toml")
     prior = model.ParameterSet.load()
     sec = [i for i, f in enumerate(prior.car["clutch"]["finger"]) if f["group"] == "secondary"]

@@ -22,8 +22,7 @@ from ..search.storage import journal_path
 ROOT = Path(__file__).resolve().parents[2]
 DEMO_STUDY = ROOT / "studies" / "demo.toml"
 DEMO_RUN = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
-# what the reference fits free; the finger levers too (the truth's differ from the car file's)
-DEMO_FREE = "clutch_mu,aero,timers,engine_multiplier,sensor_lag,finger_mass"
+DEMO_FREE = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"  # timers: the logged run's
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

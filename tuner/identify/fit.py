@@ -141,6 +141,14 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     res = make_result(prob, sol, cov, time.perf_counter() - t0, hessian)
     if not sol.success:
         res.warnings += smoke_diagnosis(prob)
+    elif pol is not None and pol.departs(sol.cost_collocation):
+        slip = pol.peak(prob, "tyre_slip", sol.sharp)
+        res.success, res.status = False, "Simulation_Departs"
+        res.warnings.insert(0, (
+            f"NOT REPRODUCED: the fitted car, simulated, departs from the fitted trajectory "
+            f"(cost {pol.cost:.4g} against {sol.cost_collocation:.4g}; peak tyre slip "
+            f"{slip:.2f}): the fit holds the smooth model on an unstable edge, such as the "
+            f"onset of tyre smoke; free fewer groups or start from a car closer to the run"))
     res.problem = prob  # for diagnostics and the validation helpers
     res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": (
         pol.wall_s if pol else 0.0), "ipopt_s": sum(

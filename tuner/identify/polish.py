@@ -26,6 +26,11 @@ from .problem import TIMER_GAP_S, Problem
 
 SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
+# The simulated fitted car departs from the fitted trajectory when its cost exceeds the
+# collocation optimum's by this factor plus this margin (a fit that reproduces the run is
+# within 1 %: the bias of the discretisation).
+DEPART_FACTOR = 1.5
+DEPART_MARGIN = 10.0
 
 
 @dataclass
@@ -54,6 +59,24 @@ class Polish:
     @property
     def improved(self) -> bool:
         return bool(np.isfinite(self.cost) and self.cost < self.cost_start)
+
+    def departs(self, cost_collocation: float) -> bool:
+        """The simulation of the fitted car does not reproduce the fitted trajectory (the
+        collocation held an unstable path, e.g. on the edge of tyre smoke)."""
+        return not (self.cost <= DEPART_FACTOR * cost_collocation + DEPART_MARGIN)
+
+    def peak(self, prob: Problem, output: str, sharp: np.ndarray) -> float:
+        """The largest value of a model output over the simulated samples of all runs."""
+        from .transcription import outputs_at
+
+        if not self.sample_states:
+            return float("nan")
+        out = []
+        for r, (rn, xs) in enumerate(zip(prob.runs, self.sample_states, strict=True)):
+            ys = outputs_at(rn.m, xs * rn.x_scale[:, None], prob.p_of(self.z, r, sharp),
+                            rn.data.t_s)
+            out.append(float(np.nanmax(ys[rn.m.outputs.index(output)])))
+        return max(out)
 
     def line(self) -> str:
         return (f"  polish on the simulated model: cost {self.cost_start:.6g} -> "

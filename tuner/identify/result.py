@@ -139,6 +139,9 @@ class FitResult:
                 "runs": {r.name: {"rms": r.rms, "sigma": r.sigma} for r in self.runs}}
 
     def require_success(self) -> None:
+        if not self.success and self.warnings and self.warnings[0].startswith("NOT REPRODUCED"):
+            raise SolverError(self.warnings[0][len("NOT REPRODUCED: "):]
+                              + "; no fitted car written")
         if not self.success:
             why = next((w for w in self.warnings if "smokes" in w), "")
             raise SolverError(f"the fit did not converge (IPOPT: {self.status} after "

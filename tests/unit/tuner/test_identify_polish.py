@@ -76,3 +76,34 @@ def test_polished_fit_reports_the_residuals_of_its_simulated_car(run):
         fitted = np.interp(rf.measured["time_s"], sim.data["time_s"], sim.data[c])
         rms = float(np.sqrt(np.nanmean((fitted - rf.measured[c].to_numpy()) ** 2)))
         assert rms == pytest.approx(v, rel=2e-3), c
+
+
+def test_a_fitted_car_whose_simulation_departs_is_refused(run, monkeypatch, tmp_path):
+    """When the simulated fitted car does not reproduce the fitted trajectory (on ref05 with
+    the finger levers free, the collocation holds the car on the edge of tyre smoke while
+    its simulation smokes: cost 3.3e6 against 378), the fit fails and writes no car."""
+    from dataclasses import replace
+
+    from tuner.errors import SolverError
+    from tuner.identify import fit as fit_mod
+
+    real = fit_mod.polish_mod.polish
+
+    def departing(prob, z0, sharp, **kw):
+        pol = real(prob, z0, sharp, **kw)
+        return replace(pol, cost=1e3 * pol.cost_start, cost_start=1e3 * pol.cost_start)
+
+    monkeypatch.setattr(fit_mod.polish_mod, "polish", departing)
+    res = fit([run], "timers,aero", intervals_per_s=10, log=None)
+    assert not res.success and res.status == "Simulation_Departs"
+    assert res.warnings[0].startswith("NOT REPRODUCED") and "tyre slip" in res.warnings[0]
+    out = tmp_path / "fitted.toml"
+    with pytest.raises(SolverError, match="departs from the fitted trajectory"):
+        res.write_car(out)
+    assert not out.exists()
+
+
+def test_departure_threshold():
+    pol = polish.Polish(True, np.zeros(1), np.zeros(1), 1010.0, 1010.0, 0, 0.0, None)
+    assert not pol.departs(1000.0)  # the discretisation bias: about 1 %
+    assert pol.departs(600.0)
