@@ -100,8 +100,10 @@ def markdown_table(res: FitResult) -> str:
 
 def summary_text(res: FitResult) -> str:
     """A short plain-text summary: status, cost, RMS against noise, warnings."""
+    cost = (f"cost {res.cost:.6g} simulated (collocation optimum {res.cost_collocation:.6g})"
+            if res.polished else f"cost {res.cost:.6g}")
     out = [f"status: {res.status} ({'converged' if res.success else 'NOT converged'}), "
-           f"{res.iterations} iterations, cost {res.cost:.6g}, {res.wall_s:.1f} s"]
+           f"{res.iterations} iterations, {cost}, {res.wall_s:.1f} s"]
     for r in res.runs:
         for c, v in r.rms.items():
             out.append(f"  {r.name:>12s} {c:<24s} RMS {v:10.4g}  = {v / r.sigma[c]:5.2f} sigma")
