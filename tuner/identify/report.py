@@ -3,7 +3,6 @@ parameter table with uncertainty, the correlation matrix and a JSON summary."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -12,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from tuner.output import atomic_write, save_figure, write_json, write_table  # noqa: E402
 
 from .result import FitResult, RunFit  # noqa: E402
 
@@ -112,7 +113,8 @@ def summary_text(res: FitResult) -> str:
 
 
 def write_report(res: FitResult, folder: str | Path) -> list[Path]:
-    """Figures, the parameter table (CSV and Markdown) and fit.json into ``folder``."""
+    """Figures, the parameter table (CSV and Markdown) and fit.json into ``folder``, each file
+    through a temporary file and a rename."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
@@ -120,19 +122,12 @@ def write_report(res: FitResult, folder: str | Path) -> list[Path]:
         safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in rf.name)
         for stem, fig in ((f"fit_{safe}", run_figure(rf)),
                           (f"residuals_{safe}", residual_figure(rf))):
-            path = folder / f"{stem}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written.append(save_figure(fig, folder / f"{stem}.png", dpi=110))
     if len(res.names) > 1 and np.isfinite(res.corr).all():
-        fig = correlation_figure(res)
-        path = folder / "correlation.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    res.table().to_csv(folder / "parameters.csv", index=False)
-    (folder / "parameters.md").write_text(markdown_table(res) + "\n\n```\n" + summary_text(res)
-                                          + "\n```\n")
-    (folder / "fit.json").write_text(json.dumps(res.to_json(), indent=1, default=float))
-    written += [folder / "parameters.csv", folder / "parameters.md", folder / "fit.json"]
+        written.append(save_figure(correlation_figure(res), folder / "correlation.png",
+                                   dpi=110))
+    md = markdown_table(res) + "\n\n```\n" + summary_text(res) + "\n```\n"
+    written += [write_table(res.table(), folder / "parameters.csv"),
+                atomic_write(folder / "parameters.md", lambda tmp: Path(tmp).write_text(md)),
+                write_json(res.to_json(), folder / "fit.json")]
     return written
