@@ -3,14 +3,12 @@
 The collocation optimum is the optimum of the discretised model: on a 20 ms mesh the finger
 releases (a few ms each) are not resolved exactly, and scored by an accurate simulation its
 cost sits 0.1-0.2 % above the true optimum. The polish removes that bias: damped Gauss-Newton
-steps on the residuals of a CVODES simulation of the same smooth model (tolerance 1e-8), with
-the collocation's reduced Jacobian (states eliminated through the collocation equations at
-the simulated states) as the sensitivity, corrected by Broyden rank-one updates from what each
-trial simulation shows. The Jacobian costs one sparse factorisation, not one simulation per
-parameter (CVODES forward sensitivities of the 41-parameter benchmark take 10 s, a finite
-difference Jacobian 1.7 s), so each step costs about one simulation and one solve. The
-approximate Jacobian leaves part of the bias: on the smooth-model benchmark run the polish
-takes the simulated cost from 1542.77 to 1540.17 where the exact optimum is 1539.89.
+steps on the residuals of a CVODES simulation of the same smooth model (tolerance 1e-8). The
+Jacobian comes from the forward sensitivity equations integrated by the trapezoidal rule in
+1 ms steps along the simulated trajectory: 0.4 s for 41 parameters, where CasADi's CVODES
+forward sensitivities take 10 s and a finite-difference Jacobian 1.7 s. (The collocation's own
+reduced Jacobian is not accurate enough: with it the polish stopped 0.04-0.15 % above the
+optimum.)
 """
 
 from __future__ import annotations
@@ -21,11 +19,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .covariance import reduced_jacobian
 from .problem import TIMER_GAP_S, Problem
 
 SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
+SENS_STEP_S = 1e-3  # trapezoidal steps of the sensitivity equations along the simulation
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
 # within 1 %: the bias of the discretisation).
@@ -52,7 +50,7 @@ class Polish:
     cost_start: float
     iterations: int  # accepted steps
     wall_s: float
-    J: np.ndarray | None  # the collocation's reduced Jacobian at the end point
+    J: np.ndarray | None  # the simulated Jacobian (taken at the start point)
     sample_states: list[np.ndarray] | None = None  # per run, scaled, at its sample times
     message: str = ""
 
@@ -91,7 +89,8 @@ def _run_sims(prob: Problem) -> list[_RunSim]:
     for rn in prob.runs:
         m = rn.m
         tm, ts = rn.mesh.times_s(), rn.data.t_s
-        grid = np.unique(np.round(np.concatenate([[0.0], tm, ts]), 10))
+        fine = np.arange(0.0, tm[-1], SENS_STEP_S)
+        grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
         S = ca.DM(rn.x_scale)
         xs = ca.SX.sym("xs", m.nx)
         p = ca.SX.sym("p", len(rn.p_base))
@@ -109,13 +108,13 @@ def _run_sims(prob: Problem) -> list[_RunSim]:
 
 
 def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]] | None:
-    """(R, w, states at the samples) at ``z`` from CVODES simulations of every run: all
-    residual rows in the order of ``prob.residual_fn``, the decision vector with the
-    simulated (scaled) states on the mesh, and per run the scaled states at its sample
-    times. None when a simulation fails."""
+             ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]] | None:
+    """(R, w, states at the samples, trajectories) at ``z`` from CVODES simulations of every
+    run: all residual rows in the order of ``prob.residual_fn``, the decision vector with the
+    simulated (scaled) states on the mesh, per run the scaled states at its sample times and
+    on its whole output grid. None when a simulation fails."""
     sims = _run_sims(prob)
-    data, w_parts, at_samples = [], [z], []
+    data, w_parts, at_samples, trajs = [], [z], [], []
     for r, (rn, sim) in enumerate(zip(prob.runs, sims, strict=True)):
         p = prob.p_of(z, r, sharp)
         x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
@@ -129,13 +128,74 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
         d = rn.data
         Xs = X[:, sim.samp_idx]
         at_samples.append(Xs)
+        trajs.append(X)
         Y = np.asarray(rn.yfun.map(len(d.t_s))(Xs, np.tile(p[:, None], (1, len(d.t_s))),
                                                 d.t_s[None, :]))
         data.append((Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec)
         w_parts.append(X[:, sim.mesh_idx].ravel(order="F"))
     sd = np.array([f.prior_sd for f in prob.free])
     R = np.concatenate([*data, z / sd, prob.smooth_rows @ z])
-    return R, np.concatenate(w_parts), at_samples
+    return R, np.concatenate(w_parts), at_samples, trajs
+
+
+def _sens_functions(prob: Problem, r: int, ns: int) -> tuple[ca.Function, ...]:
+    """(df/dx, df/dz) of the scaled ODE, (dy/dx, dy/dz) of the fitted outputs and
+    (x0, dx0/dz) for run ``r``, as functions of (state, z, sharpness, t)."""
+    key = f"polish_sens_{r}"
+    if key not in prob.extras:
+        from .solve import _p_sx
+
+        rn = prob.runs[r]
+        m, S = rn.m, ca.DM(rn.x_scale)
+        zs, shs, p_sx = _p_sx(rn, prob.n_z, ns)
+        xs, t = ca.SX.sym("xs", m.nx), ca.SX.sym("t")
+        f = m.f(xs * S, p_sx, t) / S
+        y = rn.yfun(xs, p_sx, t)
+        x0 = m.x0(p_sx) / S
+        prob.extras[key] = (
+            ca.Function("fj", [xs, zs, shs, t], [ca.jacobian(f, xs), ca.jacobian(f, zs)]),
+            ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, zs)]),
+            ca.Function("x0j", [zs, shs], [ca.jacobian(x0, zs)]))
+    return prob.extras[key]
+
+
+def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
+                       trajs: list[np.ndarray]) -> np.ndarray:
+    """dR/dz of the simulated residuals: the forward sensitivity equations
+    dS/dt = f_x S + f_z, S(0) = dx0/dz, integrated by the trapezoidal rule along the CVODES
+    trajectories (steps of at most SENS_STEP_S), then dy/dz = y_x S + y_z at the samples.
+    All rows of ``prob.residual_fn``."""
+    sims = _run_sims(prob)
+    nz, ns = prob.n_z, len(sharp)
+    rows = []
+    for r, (rn, sim, X) in enumerate(zip(prob.runs, sims, trajs, strict=True)):
+        nx, d = rn.m.nx, rn.data
+        FJ, YJ, X0J = _sens_functions(prob, r, ns)
+        n = len(sim.grid)
+        A, B = (np.asarray(M) for M in FJ.map(n)(X, z, sharp, sim.grid[None, :]))
+        A = A.reshape(nx, n, nx).transpose(1, 0, 2)
+        B = B.reshape(nx, n, nz).transpose(1, 0, 2)
+        h = np.diff(sim.grid)[:, None, None]
+        eye = np.eye(nx)
+        left = eye - 0.5 * h * A[1:]  # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + ...
+        right = eye + 0.5 * h * A[:-1]
+        forcing = 0.5 * h * (B[:-1] + B[1:])
+        Sk = np.asarray(X0J(z, sharp))
+        S_at = np.empty((n, nx, nz))
+        S_at[0] = Sk
+        for k in range(n - 1):
+            Sk = np.linalg.solve(left[k], right[k] @ Sk + forcing[k])
+            S_at[k + 1] = Sk
+        ns_ = len(sim.samp_idx)
+        Yx, Yz = (np.asarray(M) for M in YJ.map(ns_)(X[:, sim.samp_idx], z, sharp,
+                                                     d.t_s[None, :]))
+        nch = Yx.shape[0]
+        Yx = Yx.reshape(nch, ns_, nx).transpose(1, 0, 2)
+        Yz = Yz.reshape(nch, ns_, nz).transpose(1, 0, 2)
+        Jd = (Yx @ S_at[sim.samp_idx] + Yz).reshape(ns_ * nch, nz)  # (sample, channel) rows
+        rows.append(Jd[rn.obs_idx] / rn.sig_vec[:, None])
+    sd = np.array([f.prior_sd for f in prob.free])
+    return np.vstack([*rows, np.diag(1.0 / sd), prob.smooth_rows.toarray()])
 
 
 def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
@@ -151,12 +211,13 @@ def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
     return True
 
 
-def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 12,
-           rel_tol: float = 1e-6, broyden: bool = True) -> Polish:
-    """Levenberg-Marquardt on the simulated residuals from ``z0``, with the collocation's
-    reduced Jacobian at the simulated states (plus the Broyden corrections). Converged when
-    the predicted decrease of a full step is below ``rel_tol`` x the cost (far below one
-    chi-square unit); stopped when no damped step lowers the simulated cost."""
+def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 6,
+           rel_tol: float = 1e-6) -> Polish:
+    """Levenberg-Marquardt on the simulated residuals from ``z0``, with the simulated
+    Jacobian (``simulated_jacobian``) taken once at the start and kept (a chord method: the
+    start is close, each further step costs one simulation). Converged when the predicted
+    decrease of a full step is below ``rel_tol`` x the cost (far below one chi-square unit);
+    stopped when no damped step lowers the simulated cost."""
     t0 = time.perf_counter()
     lo = np.array([f.lo for f in prob.free])
     hi = np.array([f.hi for f in prob.free])
@@ -165,14 +226,13 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
     if first is None:
         return Polish(False, z, np.array([]), np.inf, np.inf, 0, time.perf_counter() - t0,
                       None, None, "the simulation at the collocation optimum failed")
-    R, w, xs = first
+    R, w, xs, trajs = first
     cost = cost0 = 0.5 * float(R @ R)
+    J = simulated_jacobian(prob, z, sharp, trajs)
+    H = J.T @ J
     lam, steps, converged, msg = 1e-6, 0, False, ""
-    C = np.zeros((len(R), len(z)))  # Broyden correction of the collocation's Jacobian
-    Jc = reduced_jacobian(prob, w, sharp)
-    J = Jc.copy()
     for _ in range(max_iter):
-        g, H = J.T @ R, J.T @ J
+        g = J.T @ R
         if _decrease(z, g, H, 0.0, lo, hi)[1] <= rel_tol * max(cost, 1.0):
             converged, msg = True, "converged"
             break
@@ -180,28 +240,18 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
         for _ in range(4):  # damping x10 each time; beyond x1e3 the step is too short
             zt = _decrease(z, g, H, lam, lo, hi)[0]
             trial = simulate(prob, zt, sharp) if _timers_ok(prob, zt) else None
-            if trial is None:
-                lam *= 10.0
-                continue
-            if broyden:  # what the simulation says J s should be (a rank-one correction)
-                st = zt - z
-                dJ = np.outer(trial[0] - R - J @ st, st) / max(float(st @ st), 1e-300)
-                C, J = C + dJ, J + dJ
-            if 0.5 * float(trial[0] @ trial[0]) < cost:
-                z, (R, w, xs) = zt, trial
+            if trial is not None and 0.5 * float(trial[0] @ trial[0]) < cost:
+                z, (R, w, xs, trajs) = zt, trial
                 cost = 0.5 * float(R @ R)
                 lam, accepted, steps = max(lam / 10.0, 1e-9), True, steps + 1
                 break
             lam *= 10.0
-            g, H = J.T @ R, J.T @ J
         if not accepted:
             msg = "no further decrease"
             break
-        Jc = reduced_jacobian(prob, w, sharp)
-        J = Jc + C
     else:
         msg = f"not converged in {max_iter} steps"
-    return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, Jc, xs, msg)
+    return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg)
 
 
 def _decrease(z: np.ndarray, g: np.ndarray, H: np.ndarray, lam: float, lo: np.ndarray,

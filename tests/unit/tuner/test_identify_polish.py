@@ -50,9 +50,27 @@ def _forward_cost(prob, z, sharp) -> float:
 def test_simulated_residuals_match_an_independent_simulation(solved):
     prob, sol = solved
     z = sol.w[: prob.n_z]
-    R, w, xs = polish.simulate(prob, z, sol.sharp)
+    R, w, xs, _ = polish.simulate(prob, z, sol.sharp)
     assert len(R) == len(np.asarray(prob.residual_fn(sol.w, sol.sharp)).ravel())
     assert 0.5 * R @ R == pytest.approx(_forward_cost(prob, z, sol.sharp), rel=1e-5)
+
+
+def test_simulated_jacobian_matches_finite_differences(solved):
+    """The trapezoidal forward sensitivities (1 ms steps) against central differences of the
+    simulated residuals, column by column."""
+    prob, sol = solved
+    z = sol.w[: prob.n_z]
+    R, _, _, trajs = polish.simulate(prob, z, sol.sharp)
+    J = polish.simulated_jacobian(prob, z, sol.sharp, trajs)
+    assert J.shape == (len(R), prob.n_z)
+    eps = 1e-3
+    for i in range(prob.n_z):
+        e = np.zeros(prob.n_z)
+        e[i] = eps
+        col = (polish.simulate(prob, z + e, sol.sharp)[0]
+               - polish.simulate(prob, z - e, sol.sharp)[0]) / (2 * eps)
+        err = np.linalg.norm(J[:, i] - col) / np.linalg.norm(col)
+        assert err < 0.01, (prob.free[i].name, err)
 
 
 def test_polish_lowers_the_simulated_cost_on_a_coarse_mesh(solved):
