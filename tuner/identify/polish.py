@@ -211,7 +211,7 @@ def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
     return True
 
 
-def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 6,
+def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 3,
            rel_tol: float = 1e-6) -> Polish:
     """Levenberg-Marquardt on the simulated residuals from ``z0``, with the simulated
     Jacobian (``simulated_jacobian``) taken once at the start and kept (a chord method: the
@@ -237,20 +237,20 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
             converged, msg = True, "converged"
             break
         accepted = False
-        for _ in range(4):  # damping x10 each time; beyond x1e3 the step is too short
-            zt = _decrease(z, g, H, lam, lo, hi)[0]
+        for _ in range(5):  # damping x100 each time: near the onset of tyre smoke only
+            zt = _decrease(z, g, H, lam, lo, hi)[0]  # a short step keeps the car hooked up
             trial = simulate(prob, zt, sharp) if _timers_ok(prob, zt) else None
             if trial is not None and 0.5 * float(trial[0] @ trial[0]) < cost:
                 z, (R, w, xs, trajs) = zt, trial
                 cost = 0.5 * float(R @ R)
                 lam, accepted, steps = max(lam / 10.0, 1e-9), True, steps + 1
                 break
-            lam *= 10.0
+            lam *= 100.0
         if not accepted:
             msg = "no further decrease"
             break
     else:
-        msg = f"not converged in {max_iter} steps"
+        msg = f"stopped after {max_iter} steps"
     return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg)
 
 
