@@ -24,6 +24,7 @@ from .problem import TIMER_GAP_S, Problem
 SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
 SENS_STEP_S = 1e-3  # trapezoidal steps of the sensitivity equations along the simulation
+REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost) moved far
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
 # within 1 %: the bias of the discretisation).
@@ -50,7 +51,7 @@ class Polish:
     cost_start: float
     iterations: int  # accepted steps
     wall_s: float
-    J: np.ndarray | None  # the simulated Jacobian (taken at the start point)
+    J: np.ndarray | None  # the simulated Jacobian (last taken)
     sample_states: list[np.ndarray] | None = None  # per run, scaled, at its sample times
     message: str = ""
 
@@ -138,9 +139,11 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
     return R, np.concatenate(w_parts), at_samples, trajs
 
 
-def _sens_functions(prob: Problem, r: int, ns: int) -> tuple[ca.Function, ...]:
-    """(df/dx, df/dz) of the scaled ODE, (dy/dx, dy/dz) of the fitted outputs and
-    (x0, dx0/dz) for run ``r``, as functions of (state, z, sharpness, t)."""
+def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
+                    ) -> tuple[ca.Function, ...]:
+    """(df/dx, df/dz) of the scaled ODE mapped over the ``n_grid`` output times,
+    (dy/dx, dy/dz) of the fitted outputs mapped over the samples, and dx0/dz, for run ``r``,
+    as functions of (states, z, sharpness, times)."""
     key = f"polish_sens_{r}"
     if key not in prob.extras:
         from .solve import _p_sx
@@ -153,10 +156,20 @@ def _sens_functions(prob: Problem, r: int, ns: int) -> tuple[ca.Function, ...]:
         y = rn.yfun(xs, p_sx, t)
         x0 = m.x0(p_sx) / S
         prob.extras[key] = (
-            ca.Function("fj", [xs, zs, shs, t], [ca.jacobian(f, xs), ca.jacobian(f, zs)]),
-            ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, zs)]),
+            ca.Function("fj", [xs, zs, shs, t], [ca.jacobian(f, xs), ca.jacobian(f, zs)]
+                        ).map(n_grid),
+            ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, zs)]
+                        ).map(n_samples),
             ca.Function("x0j", [zs, shs], [ca.jacobian(x0, zs)]))
     return prob.extras[key]
+
+
+def _dense(M: ca.DM) -> np.ndarray:
+    """A sparse DM as a numpy array, from its nonzeros (DM.full is 50x slower here)."""
+    rows, cols = M.sparsity().get_triplet()
+    out = np.zeros(M.shape)
+    out[rows, cols] = M.nonzeros()
+    return out
 
 
 def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
@@ -170,25 +183,25 @@ def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
     rows = []
     for r, (rn, sim, X) in enumerate(zip(prob.runs, sims, trajs, strict=True)):
         nx, d = rn.m.nx, rn.data
-        FJ, YJ, X0J = _sens_functions(prob, r, ns)
+        FJ, YJ, X0J = _sens_functions(prob, r, ns, len(sim.grid), len(sim.samp_idx))
         n = len(sim.grid)
-        A, B = (np.asarray(M) for M in FJ.map(n)(X, z, sharp, sim.grid[None, :]))
+        A, B = (_dense(M) for M in FJ(X, z, sharp, sim.grid[None, :]))
         A = A.reshape(nx, n, nx).transpose(1, 0, 2)
         B = B.reshape(nx, n, nz).transpose(1, 0, 2)
         h = np.diff(sim.grid)[:, None, None]
         eye = np.eye(nx)
-        left = eye - 0.5 * h * A[1:]  # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + ...
-        right = eye + 0.5 * h * A[:-1]
-        forcing = 0.5 * h * (B[:-1] + B[1:])
+        # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
+        inv = np.linalg.inv(eye - 0.5 * h * A[1:])
+        P = inv @ (eye + 0.5 * h * A[:-1])
+        Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
         Sk = np.asarray(X0J(z, sharp))
         S_at = np.empty((n, nx, nz))
         S_at[0] = Sk
         for k in range(n - 1):
-            Sk = np.linalg.solve(left[k], right[k] @ Sk + forcing[k])
+            Sk = P[k] @ Sk + Q[k]
             S_at[k + 1] = Sk
         ns_ = len(sim.samp_idx)
-        Yx, Yz = (np.asarray(M) for M in YJ.map(ns_)(X[:, sim.samp_idx], z, sharp,
-                                                     d.t_s[None, :]))
+        Yx, Yz = (_dense(M) for M in YJ(X[:, sim.samp_idx], z, sharp, d.t_s[None, :]))
         nch = Yx.shape[0]
         Yx = Yx.reshape(nch, ns_, nx).transpose(1, 0, 2)
         Yz = Yz.reshape(nch, ns_, nz).transpose(1, 0, 2)
@@ -214,8 +227,9 @@ def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
 def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 3,
            rel_tol: float = 1e-6) -> Polish:
     """Levenberg-Marquardt on the simulated residuals from ``z0``, with the simulated
-    Jacobian (``simulated_jacobian``) taken once at the start and kept (a chord method: the
-    start is close, each further step costs one simulation). Converged when the predicted
+    Jacobian (``simulated_jacobian``) taken at the start, taken again once after a first step
+    that lowered the cost by more than ``REFRESH_REL`` of it, and else kept (a chord method:
+    each further step costs one simulation). Converged when the predicted
     decrease of a full step is below ``rel_tol`` x the cost (far below one chi-square unit);
     stopped when no damped step lowers the simulated cost."""
     t0 = time.perf_counter()
@@ -242,8 +256,11 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
             trial = simulate(prob, zt, sharp) if _timers_ok(prob, zt) else None
             if trial is not None and 0.5 * float(trial[0] @ trial[0]) < cost:
                 z, (R, w, xs, trajs) = zt, trial
-                cost = 0.5 * float(R @ R)
+                drop, cost = cost - 0.5 * float(R @ R), 0.5 * float(R @ R)
                 lam, accepted, steps = max(lam / 10.0, 1e-9), True, steps + 1
+                if steps == 1 and drop > REFRESH_REL * cost:
+                    J = simulated_jacobian(prob, z, sharp, trajs)
+                    H = J.T @ J
                 break
             lam *= 100.0
         if not accepted:
