@@ -4,8 +4,9 @@ The collocation starts from a forward simulation of the prior car. Where that si
 the tyres (peak slip far above the peak of the tyre curve) while the log shows them hooked up,
 the guess is too far from the data for the solver. Before the fit, the clutch friction level
 (the whole table scaled) is then fitted by least squares over forward simulations of the
-smooth model to the logged speeds (scipy ``least_squares``), and the fit starts, and centres
-its clutch-table prior, at that level.
+smooth model to the logged speeds (a bounded Brent search, scipy ``minimize_scalar``: about
+10 simulations, where ``least_squares`` with its finite differences took about 30 for the
+same level), and the fit starts, and centres its clutch-table prior, at that level.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import minimize_scalar
 
 import model
 
@@ -64,12 +65,15 @@ def level_start(run, ps: model.ParameterSet, window: tuple[float, float],
         prior = {"peak_tyre_slip": math.inf}
     if not (prior["peak_tyre_slip"] > SMOKE_SLIP and log_slip < HOOKED_SLIP):
         return ps
-    sol = least_squares(
-        lambda z: _residuals(apply_levels(ps, {"clutch_mu_level": float(z[0])}), run, window),
-        x0=[-0.1], bounds=([-0.7], [0.3]), diff_step=1e-2, max_nfev=40)
-    factor = math.exp(float(sol.x[0]))
+    def cost(level: float) -> float:
+        r = _residuals(apply_levels(ps, {"clutch_mu_level": float(level)}), run, window)
+        return float(r @ r)
+
+    sol = minimize_scalar(cost, bounds=(-0.7, 0.3), method="bounded",
+                          options={"xatol": 2e-3, "maxiter": 40})
+    factor = math.exp(float(sol.x))
     if log:
         log(f"fit: run {run.name}: the prior car smokes the tyres (peak slip "
             f"{prior['peak_tyre_slip']:.1f}, log {log_slip:.2f}); starting from the clutch "
             f"friction table x {factor:.3f} ({sol.nfev} simulations)")
-    return apply_levels(ps, {"clutch_mu_level": float(sol.x[0])})
+    return apply_levels(ps, {"clutch_mu_level": float(sol.x)})
