@@ -2,7 +2,9 @@
 
 Baseline: scipy ``least_squares`` (trust region) around a CVODES simulation of the same smooth
 model, with a finite-difference Jacobian, on the same residuals (weighted data, priors,
-smoothness) and the same scaled parameters z. Both start from the default car. Costs are
+smoothness) and the same scaled parameters z. Both start from z = 0: the car file, or where
+its simulation smokes the tyres on the run's setup (ref03, ref05) the car with its friction
+table levelled first (tuner.identify.start, part of our time, not the peer's). Costs are
 compared on one yardstick: the baseline's residuals (CVODES, tolerance 1e-8) at each method's
 fitted z.
 
