@@ -14,7 +14,7 @@ from tuner.errors import UserError
 from . import covariance as cov_mod
 from . import polish as polish_mod
 from . import problem, solve, start
-from .result import FitResult, make_result
+from .result import DEPARTS_STATUS, FitResult, make_result
 
 
 def run_params(run, car: str | os.PathLike | model.ParameterSet | None = None
@@ -143,7 +143,7 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
         res.warnings += smoke_diagnosis(prob)
     elif pol is not None and pol.departs(sol.cost_collocation):
         slip = pol.peak(prob, "tyre_slip", sol.sharp)
-        res.success, res.status = False, "Simulation_Departs"
+        res.success, res.status = False, DEPARTS_STATUS
         res.warnings.insert(0, (
             f"NOT REPRODUCED: the fitted car, simulated, departs from the fitted trajectory "
             f"(cost {pol.cost:.4g} against {sol.cost_collocation:.4g}; peak tyre slip "

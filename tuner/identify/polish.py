@@ -220,7 +220,7 @@ def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
         if len(fire) and (fire[0] < TIMER_GAP_S - 1e-9
                           or np.any(np.diff(fire) < TIMER_GAP_S - 1e-9)):
             base = rn.p_base[rn.lay.offsets()["setup.timers.fire_s"]]
-            if not np.allclose(fire, base):  # the file's own timers are not ours to judge
+            if not np.allclose(fire, base):  # timers not free: the file's, not ours to judge
                 return False
     return True
 

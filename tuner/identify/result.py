@@ -20,6 +20,7 @@ from .problem import Problem
 from .solve import Solution
 from .transcription import outputs_at
 
+DEPARTS_STATUS = "Simulation_Departs"  # converged, but the simulated fitted car departs
 _DOC_UNITS = {"_kg": ("_g", 1e3), "_m": ("_mm", 1e3), "_rad_s": ("_rpm", 30.0 / math.pi)}
 
 
@@ -139,9 +140,8 @@ class FitResult:
                 "runs": {r.name: {"rms": r.rms, "sigma": r.sigma} for r in self.runs}}
 
     def require_success(self) -> None:
-        if not self.success and self.warnings and self.warnings[0].startswith("NOT REPRODUCED"):
-            raise SolverError(self.warnings[0][len("NOT REPRODUCED: "):]
-                              + "; no fitted car written")
+        if self.status == DEPARTS_STATUS:  # fit.py puts the reason first in the warnings
+            raise SolverError(self.warnings[0].split(": ", 1)[1] + "; no fitted car written")
         if not self.success:
             why = next((w for w in self.warnings if "smokes" in w), "")
             raise SolverError(f"the fit did not converge (IPOPT: {self.status} after "
