@@ -11,7 +11,7 @@ from model.errors import ModelInputError, SimulationError
 
 from .errors import UserError
 
-COMMANDS = ("simulate", "demo", "inspect", "fit", "sweep", "modes", "judder", "bench")
+COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "modes", "judder", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

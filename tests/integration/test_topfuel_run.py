@@ -109,16 +109,17 @@ def test_engine_stays_in_its_window_until_the_finish(smooth):
 
 # -- finger order ------------------------------------------------------------------------------
 
-def _release_positions(ps, wear_m=0.0):
-    """Bearing positions at which each finger is released (eqs 7 = 8), with pack wear."""
+def _release_positions(ps, wear_m=0.0, less_rad=0.0):
+    """Bearing positions at which each finger is released (eqs 7 = 8), with pack wear; with
+    ``less_rad``, where its margin is that much below release."""
     fl = ps.car["clutch"]["finger"]
     L_e = np.array([f["L_e_m"] for f in fl])
     th_r = np.array([f["theta_r_rad"] for f in fl])
     y_f = np.array([f["y_f_m"] for f in fl])
-    if wear_m == 0.0:
+    if wear_m == 0.0 and less_rad == 0.0:
         return np.array([float(fingers.release_position_m(a, b)) for a, b in zip(L_e, th_r,
                                                                                  strict=True)])
-    return L_e * np.sin(th_r + np.arcsin(wear_m / y_f))
+    return L_e * np.sin(th_r + np.arcsin(wear_m / y_f) - less_rad)
 
 
 def test_car_geometry_puts_every_primary_before_every_secondary(base):
@@ -158,22 +159,25 @@ def test_primaries_release_before_secondaries(run, formulation):
     t_first_sec = d["time_s"].to_numpy()[np.argmax(any_secondary)]
     assert t_all_prim < t_first_sec
     if formulation == "switched":
-        # the latch count is the number of fingers the bearing has passed so far (after the
-        # hit, where the starting finger sits a width before its release point); once latched
-        # a finger stays free while wear moves its release point less than the latch's band
-        # past the bearing (eq 8), as on the default run
+        # the latch count is the number of fingers the bearing has passed (after the hit,
+        # where the starting finger sits a width before its release point); the latch holds a
+        # finger through a band a finger-width wide, and beyond it, when wear moves a release
+        # point past the bearing (eq 8), the bearing catches the finger again
+        band = model.Sharpness().finger_width_rad
         passed = np.array([(_release_positions(ps, w) <= x).sum()
                            for x, w in zip(x_c[1:], wear[1:], strict=True)])
-        assert np.all(free[1:] >= passed)
-        assert np.all(free[1:] == np.maximum.accumulate(passed))
-        assert np.all(np.diff(free) >= 0)
+        in_band = np.array([(_release_positions(ps, w, band) <= x).sum()
+                            for x, w in zip(x_c[1:], wear[1:], strict=True)])
+        assert np.all(free[1:] >= passed) and np.all(free[1:] <= in_band)
 
 
 # -- cannon pressure ---------------------------------------------------------------------------
 
 def _release_events(sim):
+    """Samples after which a finger is released for the first time (a finger that wear hands
+    back to the bearing and that is let go again later does not count twice)."""
     d = sim.data
-    free = np.floor(d["fingers_free"].to_numpy() + 0.5)
+    free = np.maximum.accumulate(np.floor(d["fingers_free"].to_numpy() + 0.5))
     return np.nonzero(np.diff(free) > 0.5)[0]
 
 

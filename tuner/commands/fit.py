@@ -6,9 +6,9 @@ import argparse
 import json
 import math
 import sys
-from pathlib import Path
 
 from ..errors import SolverError, UserError
+from ..runs.load import load_runs
 
 
 def register(sub) -> None:
@@ -90,25 +90,6 @@ def _sigma(items: list[str]) -> dict[str, float]:
         if not out[k.strip()] > 0:
             raise UserError(f"--sigma {it!r}: must be positive")
     return out
-
-
-def load_runs(paths: list[str], channel_map: str | None = None) -> list:
-    from ..runs import load_run
-
-    if channel_map and not Path(channel_map).is_file():
-        raise UserError(f"--channel-map {channel_map}: no such file")
-    runs = []
-    for path in paths:
-        if not Path(path).is_file():
-            raise UserError(f"{path}: no such run file")
-        try:
-            runs.append(load_run(path, channel_map))
-        except UserError:
-            raise
-        except Exception as exc:  # a corrupt file the loader did not classify
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise UserError(f"{path}: cannot read the run: {msg}") from None
-    return runs
 
 
 def _timeslip(args: argparse.Namespace, runs: list) -> int:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..errors import UserError
 from . import align
 from .channel_map import ChannelMap, plan, read_channel_map, time_unit
 from .channels import CHANNELS
@@ -141,3 +142,21 @@ def _window(raw, ta: np.ndarray, data: dict, side: Sidecar) -> tuple[tuple[float
         raise RunFileError(raw.file, f"the valid window ends {t1:.3f} s after the hit (the "
                            f"log ends at {ta[-1]:.3f} s): file truncated?")
     return (0.0, t1), why
+
+
+def load_runs(paths: list[str], channel_map: str | None = None) -> list[Run]:
+    """Several run files; a file that is missing or unreadable is one ``UserError`` line."""
+    if channel_map and not Path(channel_map).is_file():
+        raise UserError(f"--channel-map {channel_map}: no such file")
+    runs = []
+    for path in paths:
+        if not Path(path).is_file():
+            raise UserError(f"{path}: no such run file")
+        try:
+            runs.append(load_run(path, channel_map))
+        except UserError:
+            raise
+        except Exception as exc:  # a corrupt file the loader did not classify
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise UserError(f"{path}: cannot read the run: {msg}") from None
+    return runs

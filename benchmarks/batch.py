@@ -1,0 +1,77 @@
+"""Batch identification: the job's fits one after another in one process (the loop an
+engineer writes without the batch tool) against ``tuner batch`` on an embedded Dask cluster
+of N single-threaded worker processes, in the same run, on the same tasks and options.
+
+The serial loop runs in this process after a warm-up fit (its CasADi model is built once);
+the batch figure is the whole job (cluster start, worker imports, every fit, the results
+written). Both fit the same tasks, so their costs must agree.
+
+    python benchmarks/batch.py                       # the six bundled runs, 2 workers
+    python benchmarks/batch.py --quick               # drag only, on the launch (seconds)
+    python benchmarks/batch.py --workers 2 --job studies/reference_weekend.batch.toml
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tuner.batch import load_job, run_batch  # noqa: E402
+from tuner.batch.work import run_task  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--job", default=str(ROOT / "studies" / "reference_weekend.batch.toml"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--quick", action="store_true",
+                    help="free drag and downforce only, fitted on the first 1.2 s")
+    a = ap.parse_args()
+    job = load_job(a.job)
+    if a.quick:
+        job.free, job.fit = ["aero"], {**job.fit, "window": [0.0, 1.2], "max_rate_hz": 25}
+    tasks = job.tasks()
+    print(f"job {job.name}: {len(tasks)} fits ({job.mode}), free {','.join(job.free)}; "
+          f"{a.workers} workers against a serial loop")
+
+    run_task(tasks[-1].to_dict(), job.free, job.fit)  # warm-up: the serial loop's CasADi
+    t0 = time.perf_counter()
+    serial = {}
+    for t in tasks:
+        out = run_task(t.to_dict(), job.free, job.fit)
+        serial[t.id] = out
+        print(f"  serial {t.id}: {out['status']}, {out['wall_s']:.1f} s", flush=True)
+    t_serial = time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        s = run_batch(job, Path(tmp) / "out", workers=a.workers, log=print)
+        t_batch = time.perf_counter() - t0
+        import pandas as pd
+
+        table = pd.read_parquet(s.table).set_index("id")
+    agree = [abs(table.loc[i, "cost"] - o["row"]["cost"]) <= 1e-6 * abs(o["row"]["cost"])
+             for i, o in serial.items() if o["status"] == "ok" and i in table.index]
+    walls = np.array([o["wall_s"] for o in serial.values()])
+    print()
+    print(f"{'':28s}{'wall s':>10s}")
+    print(f"{'serial loop (1 process)':28s}{t_serial:10.1f}   fits {walls.min():.1f}-"
+          f"{walls.max():.1f} s each")
+    print(f"{f'tuner batch, {a.workers} workers':28s}{t_batch:10.1f}   "
+          f"{s.n_ok}/{s.n_fits} ok")
+    print(f"ratio serial / batch: {t_serial / t_batch:.2f}x on {a.workers} workers "
+          f"(ideal {a.workers:.0f}x; the longest fit alone: {walls.max():.1f} s)")
+    print(f"costs agree with the serial loop on {sum(agree)}/{len(agree)} fits")
+
+
+if __name__ == "__main__":
+    main()

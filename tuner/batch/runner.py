@@ -1,0 +1,175 @@
+"""Run a batch job on Dask: an embedded ``LocalCluster`` (one single-threaded worker process
+per core) or a running scheduler. Each finished fit is recorded at once by the client
+(``store.py``); a rerun skips what is recorded; a worker that dies takes no result with it:
+the scheduler gives its fit to another worker, and the client records each fit once."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import UserError
+from .job import Job
+from .store import TABLE, Store
+from .work import run_task
+
+
+@dataclass
+class BatchSummary:
+    name: str
+    output: str
+    n_fits: int
+    n_ok: int
+    n_failed: int
+    n_skipped: int
+    wall_s: float
+    table: str
+    workers: int
+    moved_aside: str | None = None
+    failed: dict[str, str] = field(default_factory=dict)
+    generalisation: dict | None = None
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+def versions() -> dict[str, str]:
+    """What must match between the client and every worker."""
+    import casadi
+    import numpy
+
+    import model
+
+    return {"casadi": casadi.__version__, "numpy": numpy.__version__,
+            "python": ".".join(map(str, sys.version_info[:2])),
+            "model": getattr(model, "__version__", "0")}
+
+
+def _cost_hint(task) -> float:
+    """Bigger fits first, so that the last fit to finish is a short one."""
+    return sum(Path(p).stat().st_size for p in task.fit_runs)
+
+
+@contextlib.contextmanager
+def _client(workers: int | None, scheduler: str | None):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise UserError(f"--scheduler {scheduler}: no worker joined within 60 s "
+                                f"(start `dask worker {scheduler} --nthreads 1`)") from None
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=logging.ERROR,
+                      env=env) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def _check_versions(client) -> int:
+    mine = versions()
+    theirs = client.run(versions)
+    for addr, v in theirs.items():
+        bad = [k for k in mine if v.get(k) != mine[k]]
+        if bad:
+            k = bad[0]
+            raise UserError(f"worker {addr} runs {k} {v.get(k)} and this client {mine[k]}: "
+                            f"install the same versions on every machine")
+    return len(theirs)
+
+
+def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None,
+              scheduler: str | None = None, fresh: bool = False, retry_failed: bool = False,
+              log: Callable[[str], None] | None = None) -> BatchSummary:
+    """Fit every task of ``job`` not yet recorded in ``output``."""
+    from distributed import as_completed
+
+    t0 = time.perf_counter()
+    say = log or (lambda s: None)
+    store = Store(output)
+    moved = store.check_job(job.name, job.fingerprint(), fresh)
+    if moved:
+        say(f"batch: earlier results moved to {moved}")
+    tasks = job.tasks()
+    done = store.finished()
+    todo = [t for t in tasks if t.id not in done or (retry_failed and done[t.id] != "ok")]
+    skipped = len(tasks) - len(todo)
+    n_workers = 0
+    if skipped:
+        say(f"batch: {skipped} of {len(tasks)} fits already in {store.root / TABLE}")
+    if todo:
+        with _client(workers, scheduler) as client:
+            n_workers = _check_versions(client)
+            say(f"batch {job.name}: {len(todo)} fits ({job.mode}) on {n_workers} worker"
+                f"{'s' if n_workers != 1 else ''}")
+            by_key = {}
+            for t in sorted(todo, key=_cost_hint, reverse=True):
+                f = client.submit(run_task, t.to_dict(), job.free, job.fit, pure=False,
+                                  key=f"fit-{t.id}-{os.urandom(4).hex()}",
+                                  priority=int(_cost_hint(t) // 1000))
+                by_key[f.key] = (f, t)
+            try:
+                _collect(as_completed([f for f, _ in by_key.values()]), by_key, store,
+                         len(todo), say, t0)
+            except BaseException:
+                client.cancel([f for f, _ in by_key.values()], force=True)
+                raise
+    table = store.table()
+    ids = {t.id for t in tasks}
+    mine = table[table["id"].isin(ids)]
+    failed = {r.id: r.reason for r in mine.itertuples() if r.status != "ok"}
+    summary = BatchSummary(job.name, str(store.root), len(tasks), int((mine.status == "ok").sum()),
+                           len(failed), skipped, time.perf_counter() - t0,
+                           str(store.root / TABLE), n_workers, moved, failed)
+    if job.mode == "leave_one_out":
+        from .report import generalisation, loo_plot
+
+        summary.generalisation = generalisation(mine)
+        if (mine.status == "ok").any():
+            loo_plot(mine, store.root / "leave_one_out.png")
+    return summary
+
+
+def _collect(ac, by_key, store: Store, n: int, say, t0: float) -> None:
+    from distributed.scheduler import KilledWorker
+
+    k = 0
+    for fut in ac:
+        _, task = by_key[fut.key]
+        try:
+            out = fut.result()
+        except KilledWorker as exc:
+            out = _failed(task, f"the workers running it died ({exc})")
+        except Exception as exc:  # noqa: BLE001 - an error of the task, recorded with its fit
+            out = _failed(task, f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+        store.record(out, task.to_dict())
+        k += 1
+        cost = out["row"].get("cost")
+        say(f"[{k}/{n}] {task.id}: {out['status']}"
+            + (f", cost {cost:.5g}" if cost is not None and out["status"] == "ok" else "")
+            + (f" ({out['reason']})" if out["status"] != "ok" else "")
+            + f", {out['wall_s']:.1f} s on {out['worker']}; {time.perf_counter() - t0:.0f} s")
+
+
+def _failed(task, reason: str) -> dict:
+    return {"id": task.id, "mode": task.mode, "status": "failed", "reason": reason,
+            "worker": "", "files": {}, "row": {}, "result": {}, "wall_s": float("nan")}
