@@ -252,3 +252,15 @@ def test_a_worker_killed_mid_job_loses_nothing(cluster, tmp_path):
     assert sum(not w.endswith(dead) for w in t["worker"]) >= 3
     assert not any(w.endswith(dead) for w in late["worker"]), t[["id", "worker"]]
     assert len(list((out / "fits").iterdir())) == 4
+
+
+def test_bundled_batch_jobs_load():
+    from tuner.batch import load_job
+
+    jobs = sorted((ROOT / "studies").glob("*.batch.toml"))
+    assert jobs
+    for path in jobs:
+        job = load_job(path)
+        assert job.tasks() and all(p.is_file() for p in job.runs)
+    job = load_job(ROOT / "studies" / "reference_weekend.batch.toml")
+    assert job.mode == "each" and len(job.tasks()) == 6

@@ -27,6 +27,8 @@ def write(tmp_path: Path, text: str) -> Path:
 
 def test_bundled_studies_load():
     for path in sorted((ROOT / "studies").glob("*.toml")):
+        if path.name.endswith(".batch.toml"):  # batch jobs, tested in test_batch.py
+            continue
         st = load_study(path)
         assert st.space and st.trials >= 1
 
