@@ -71,6 +71,7 @@ def smoke_diagnosis(prob: problem.Problem) -> list[str]:
 
 
 SHOOTING_MAX_ITER = 60
+WINDOW_STAGE_MAX_ITER = 40  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
 
 
@@ -109,26 +110,30 @@ def warm_start(prob: problem.Problem, z: np.ndarray | None) -> np.ndarray | None
 
 def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int,
                        log: Callable[[str], None] | None):
-    """Single shooting from the better (simulated cost) of the collocation's last point and
-    the prior."""
+    """Single shooting from the prior and from the collocation's last point; the better
+    converged result wins (the start with the lower cost is not always the better basin)."""
     sharp = sol.sharp if sol.sharp is not None else problem.sharpness_vector(model.Sharpness())
     starts = [np.zeros(prob.n_z)]
     z_c = sol.w[: prob.n_z]
     if np.all(np.isfinite(z_c)) and np.any(z_c != 0.0):
         starts.append(np.clip(z_c, [f.lo for f in prob.free], [f.hi for f in prob.free]))
-    costs = []
-    for z in starts:
+    best = None
+    for k, z in enumerate(starts):  # both starts: the nearer one can lead to a worse basin
         r = polish_mod.simulate(prob, z, sharp)
-        costs.append(0.5 * float(r[0] @ r[0]) if r is not None else np.inf)
-    z0 = starts[int(np.argmin(costs))]
-    if log:
-        log(f"  collocation failed: single shooting from the "
-            f"{'collocation point' if len(starts) > 1 and np.argmin(costs) == 1 else 'prior'}"
-            f" (cost {min(costs):.6g})")
-    sh = shooting.shoot(prob, z0, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
-    if log:
-        log(sh.line())
-    return sh
+        c0 = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
+        if not np.isfinite(c0):
+            continue
+        if log:
+            log(f"  collocation failed: single shooting from the "
+                f"{'collocation point' if k == 1 else 'prior'} (cost {c0:.6g})")
+        sh = shooting.shoot(prob, z, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
+        if log:
+            log(sh.line())
+        if best is None or (sh.converged, -sh.cost) > (best.converged, -best.cost):
+            best = sh
+    if best is None:  # neither start simulates: shoot from the prior and report its failure
+        best = shooting.shoot(prob, starts[0], sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
+    return best
 
 
 def parse_groups(text: str | Sequence[str]) -> list[str]:
@@ -217,8 +222,10 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
     stages = () if z_start is not None else STAGE_WINDOWS_S
     for t_stop in (w for w in stages if w < t_end - 0.3):
         sub = build(t_stop)
-        st = solve.solve(sub, hessian=hessian, homotopy=(), max_iter=max_iter, log=log,
-                         w0=warm_start(sub, z_stage), wall_s=budget / 3)
+        its = min(max_iter, WINDOW_STAGE_MAX_ITER)
+        st = solve.solve(sub, hessian=hessian, homotopy=(), max_iter=its, log=log,
+                         w0=warm_start(sub, z_stage), wall_s=budget / 3,
+                         iter_budget=2 * its)
         if log:
             log(f"  window to {t_stop:g} s: {st.status}, cost {st.cost_collocation:.6g}")
         if np.all(np.isfinite(st.w[: sub.n_z])) and st.stages and np.isfinite(

@@ -17,8 +17,13 @@ from .problem import Problem, sharpness_vector
 
 OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 HOPELESS_COST = 20.0  # cost per observation after Gauss-Newton beyond which polishing is futile
-STAGE_WALL_S = 30.0  # IPOPT wall-time cap per stage
-COLLOCATION_WALL_S = 60.0  # all stages together; then single shooting takes over (fit.py)
+# Budgets are counted in IPOPT iterations, so that a fit gives the same result on a fast
+# machine, a slow one or a loaded one (a batch worker beside another): a wall-time budget
+# made the growing-window stages stop at different points under load and the fit end in
+# another basin. The wall caps are only a safety net against a pathological stage.
+COLLOCATION_MAX_ITER = 60  # IPOPT iterations of all stages of one solve() together
+STAGE_WALL_S = 300.0  # safety net: IPOPT wall-time cap per stage
+COLLOCATION_WALL_S = 900.0  # safety net: all stages together; then single shooting (fit.py)
 
 
 @dataclass
@@ -347,7 +352,8 @@ def make_solver(prob: Problem, hessian: str = "gauss-newton", max_iter: int = 30
 def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ...] =
           (8.0, 3.0, 1.0), sharpness: model.Sharpness | None = None, max_iter: int = 150,
           gn_iter: int = 8, log: Callable[[str], None] | None = print,
-          w0: np.ndarray | None = None, wall_s: float = COLLOCATION_WALL_S) -> Solution:
+          w0: np.ndarray | None = None, wall_s: float = COLLOCATION_WALL_S,
+          iter_budget: int = COLLOCATION_MAX_ITER) -> Solution:
     """Direct solve at the target sharpness; if it fails, walk ``homotopy`` (width factors,
     widest first) warm-starting each stage from the last.
 
@@ -357,17 +363,19 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     the curvature of the stiff dynamics times their multipliers); the exact Hessian alone
     converges but takes more iterations from the prior.
 
-    Every stage honours ``max_iter`` and a wall-time cap (``STAGE_WALL_S``, and what is left
-    of ``wall_s`` for all stages); a failed homotopy stage does not end the homotopy: the next,
-    sharper stage starts from the last point that converged."""
+    Every stage honours ``max_iter`` and what is left of ``iter_budget`` (IPOPT iterations
+    of all stages; deterministic), and a wall-time safety cap (``STAGE_WALL_S``, and what is
+    left of ``wall_s``); a failed homotopy stage does not end the homotopy: the next, sharper
+    stage starts from the last point that converged."""
     t0 = time.perf_counter()
     solvers: dict[str, ca.Function] = {}
 
     def get(kind: str, cap_s: float) -> ca.Function:
-        key = f"{kind}@{cap_s:.0f}"
+        its = min(gn_iter, max_iter) if (kind == "gauss-newton" and hessian == "gn-exact") \
+            else max_iter
+        its = max(1, min(its, iters_left()))
+        key = f"{kind}@{cap_s:.0f}/{its}"
         if key not in solvers:
-            its = min(gn_iter, max_iter) if (kind == "gauss-newton" and hessian == "gn-exact") \
-                else max_iter
             extra = {"max_wall_time": cap_s}
             if kind == "exact" and hessian == "gn-exact":
                 extra.update({"warm_start_init_point": "yes", "mu_init": 1e-8,
@@ -378,6 +386,12 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
 
     def left() -> float:
         return wall_s - (time.perf_counter() - t0)
+
+    def iters_left() -> int:
+        return iter_budget - sum(x.iterations for x in sol.stages)
+
+    def spent() -> bool:
+        return left() <= 5.0 or iters_left() <= 0
 
     base = sharpness_vector(sharpness or model.Sharpness())
     w_start = prob.w0 if w0 is None else w0
@@ -416,7 +430,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
         return run("exact", factor, w, lam, lamx)[:3]
 
     s, w, lam = stage(1.0, w_start)
-    if not s.success and w0 is None and "w0_data" in prob.extras and left() > 5.0:
+    if not s.success and w0 is None and "w0_data" in prob.extras and not spent():
         if log:
             log("  direct solve failed: again from the data (measured states)")
         w_start = prob.extras["w0_data"]
@@ -429,9 +443,10 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
         log("  direct solve failed: homotopy on the sharpness")
     w_cur, lam_cur = w_start, None
     for factor in homotopy:
-        if left() <= 5.0:
+        if spent():
             if log:
-                log(f"  collocation: the {wall_s:g} s budget is spent")
+                log(f"  collocation: the budget ({iter_budget} IPOPT iterations, "
+                    f"{wall_s:g} s) is spent")
             break
         s, w, lam = stage(factor, w_cur, lam_cur)
         if s.success:
