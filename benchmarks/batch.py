@@ -4,7 +4,12 @@ of N single-threaded worker processes, in the same run, on the same tasks and op
 
 The serial loop runs in this process after a warm-up fit (its CasADi model is built once);
 the batch figure is the whole job (cluster start, worker imports, every fit, the results
-written). Both fit the same tasks, so their costs must agree.
+written). Both fit the same tasks. By default this process, like every batch worker, runs
+its BLAS (numpy's and the one inside IPOPT's MUMPS) on one thread: the same arithmetic, so
+the costs must agree to the last digit (a fit is deterministic for a given BLAS threading,
+but multithreaded BLAS rounds differently, and near a basin boundary a different rounding
+can end a fit elsewhere). ``--threaded`` lets the serial loop use every core's BLAS threads
+instead (on these fits it gains little: the work is CVODES and small dense blocks).
 
     python benchmarks/batch.py                       # the six bundled runs, 2 workers
     python benchmarks/batch.py --quick               # drag only, on the launch (seconds)
@@ -14,7 +19,12 @@ written). Both fit the same tasks, so their costs must agree.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+if "--threaded" not in sys.argv:  # before numpy and casadi load their BLAS
+    for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_v] = "1"
 import tempfile
 import time
 from pathlib import Path
@@ -35,13 +45,17 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true",
                     help="free drag and downforce only, fitted on the first 1.2 s")
+    ap.add_argument("--threaded", action="store_true",
+                    help="let the serial loop use multithreaded BLAS (default: one thread, "
+                         "as in the workers)")
     a = ap.parse_args()
     job = load_job(a.job)
     if a.quick:
         job.free, job.fit = ["aero"], {**job.fit, "window": [0.0, 1.2], "max_rate_hz": 25}
     tasks = job.tasks()
     print(f"job {job.name}: {len(tasks)} fits ({job.mode}), free {','.join(job.free)}; "
-          f"{a.workers} workers against a serial loop")
+          f"{a.workers} workers against a serial loop "
+          f"({'multithreaded' if a.threaded else 'single-threaded'} BLAS)")
 
     run_task(tasks[-1].to_dict(), job.free, job.fit)  # warm-up: the serial loop's CasADi
     t0 = time.perf_counter()

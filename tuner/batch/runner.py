@@ -164,7 +164,9 @@ def _collect(ac, by_key, store: Store, n: int, say, t0: float) -> None:
         store.record(out, task.to_dict())
         k += 1
         cost = out["row"].get("cost")
-        say(f"[{k}/{n}] {task.id}: {out['status']}"
+        w = min(n, 30)
+        bar = "#" * round(w * k / n) + "." * (w - round(w * k / n))
+        say(f"[{bar}] {k}/{n} {task.id}: {out['status']}"
             + (f", cost {cost:.5g}" if cost is not None and out["status"] == "ok" else "")
             + (f" ({out['reason']})" if out["status"] != "ok" else "")
             + f", {out['wall_s']:.1f} s on {out['worker']}; {time.perf_counter() - t0:.0f} s")
