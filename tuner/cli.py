@@ -5,11 +5,19 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-from model.errors import ModelInputError, SimulationError
+# One BLAS thread unless the user says otherwise, set before numpy and CasADi load theirs:
+# the fits are CVODES and small dense blocks, faster on one thread (ref01: 85.8 s against
+# 101.5 s), and a fit rounds the same in `tuner fit` as in every batch worker, so both give
+# the same car (multithreaded BLAS rounds differently and can end a fit in another basin)
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from .errors import UserError
+from model.errors import ModelInputError, SimulationError  # noqa: E402
+
+from .errors import UserError  # noqa: E402
 
 COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "modes", "judder", "bench")
 
