@@ -155,6 +155,8 @@ def test_leave_one_out_predicts_each_run_from_the_others(loo):
         assert 0 < row["pred_rms_sigma__engine_speed_rad_s"] < 50
         assert row["pred_minus_log_60ft_s"] == pytest.approx(
             row["pred_60ft_s"] - row["log_60ft_s"])
+        # plausibility bounds only (the unfitted prior meets them too): this test claims a
+        # real prediction of a run the fit never saw, not its accuracy
         assert 0.7 < row["log_60ft_s"] < 1.1 and abs(row["pred_minus_log_60ft_s"]) < 0.1
     g = s["generalisation"]
     assert g["n_predicted"] == 3 and "engine_speed_rad_s" in g["pred_rms_sigma_median"]

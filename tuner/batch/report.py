@@ -44,14 +44,20 @@ def generalisation_lines(g: dict) -> list[str]:
 
 
 def loo_plot(table: pd.DataFrame, path: str | Path):
-    """Two panels per left-out run: prediction RMS / sigma per channel, and predicted minus
-    logged time to each mark (ms)."""
+    """``loo_figure`` written atomically to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from ..output import save_figure
+
+    save_figure(loo_figure(table), path)
+    return path
+
+
+def loo_figure(table: pd.DataFrame):
+    """Two panels over the left-out runs: prediction RMS / sigma per channel, and predicted
+    minus logged time to each mark (ms)."""
+    import matplotlib.pyplot as plt
 
     ok = table[table["status"] == "ok"].sort_values("predicted_run")
     chans = sorted(c for c in ok.columns if c.startswith("pred_rms_sigma__"))
@@ -74,6 +80,4 @@ def loo_plot(table: pd.DataFrame, path: str | Path):
     b.legend(fontsize=7)
     fig.suptitle("leave one out: each run predicted by the car fitted to the others")
     fig.tight_layout()
-    save_figure(fig, path)
-    plt.close(fig)
-    return path
+    return fig

@@ -44,11 +44,8 @@ def versions() -> dict[str, str]:
     import casadi
     import numpy
 
-    import model
-
     return {"casadi": casadi.__version__, "numpy": numpy.__version__,
-            "python": ".".join(map(str, sys.version_info[:2])),
-            "model": getattr(model, "__version__", "0")}
+            "python": ".".join(map(str, sys.version_info[:2]))}
 
 
 def _cost_hint(task) -> float:

@@ -66,34 +66,27 @@ def log_increments_s(run) -> dict[str, float]:
             for m in MARKS_FT}
 
 
-def sim_increments_s(ps, t_end_s: float) -> dict[str, float]:
-    import model
+def predict(car_ps, run, opts: dict) -> dict:
+    """The left-out run predicted by the fitted car with that run's own setup and track (one
+    simulation to the end of the log): per-channel RMS (SI and in sigmas) and each distance
+    mark's time, predicted minus log."""
     from model.metrics import crossing_time
 
-    sim = model.simulate(ps, "smooth", t_end_s=t_end_s, rate_hz=1000.0)
-    return {f"{m}ft": crossing_time(sim.data, m * FT_M) for m in MARKS_FT}
-
-
-def predict(car_ps, run, opts: dict) -> dict:
-    """The left-out run predicted by the fitted car with that run's own setup and track:
-    per-channel RMS (SI and in sigmas) and each distance mark's time, predicted minus log."""
-    from ..identify.fit import run_params
-    from ..identify.validation import validate
+    from ..identify.validation import validate_with_run
 
     sigma = {k: float(v) for k, v in opts.get("sigma", {}).items()} or None
     window = tuple(opts["window"]) if "window" in opts else None
-    table = validate(car_ps, run, window, sigma)
+    table, sim = validate_with_run(car_ps, run, window, sigma,
+                                   t_end_s=float(run.data["time_s"].iloc[-1]))
     out: dict = {}
     for row in table.itertuples():
         out[f"pred_rms__{row.channel}"] = row.rms
         out[f"pred_rms_sigma__{row.channel}"] = row.rms_sigma
-    logged = log_increments_s(run)
-    t_end = float(run.data["time_s"].iloc[-1])
-    simulated = sim_increments_s(run_params(run, car_ps), t_end)
-    for k, v in logged.items():
+    for k, v in log_increments_s(run).items():
+        p = crossing_time(sim.data, int(k.removesuffix("ft")) * FT_M)
         out[f"log_{k}_s"] = v
-        out[f"pred_{k}_s"] = simulated[k]
-        out[f"pred_minus_log_{k}_s"] = simulated[k] - v
+        out[f"pred_{k}_s"] = p
+        out[f"pred_minus_log_{k}_s"] = p - v
     return out
 
 
@@ -132,6 +125,7 @@ def _fit_task(task: dict, free: list[str], opts: dict) -> dict:
         row[f"stderr__{n}"] = float(e)
     result = res.to_json()
     if not res.success:
+        reason = res.status
         try:
             res.require_success()
         except Exception as exc:

@@ -16,9 +16,18 @@ def validate(car: model.ParameterSet | str, run, window: tuple[float, float] | N
              sigma: dict[str, float] | None = None) -> pd.DataFrame:
     """Per-channel RMS of (simulated - logged) on ``run``; ``car`` is a ParameterSet whose car
     part is used (e.g. ``FitResult.runs[0].params``) or a car name or file."""
+    return validate_with_run(car, run, window, sigma)[0]
+
+
+def validate_with_run(car: model.ParameterSet | str, run, window: tuple[float, float] | None
+                      = None, sigma: dict[str, float] | None = None,
+                      t_end_s: float | None = None):
+    """``validate``'s table and the simulation it scored (run to ``t_end_s`` if later than
+    the last fitted sample, e.g. to the end of the log for its distance marks)."""
     ps = run_params(run, car)
     d = run_data(run, ps, window, sigma)
-    sim = model.simulate(ps, "smooth", t_end_s=float(d.t_s[-1]) + 0.01, rate_hz=1000.0)
+    t_end = max(float(d.t_s[-1]) + 0.01, t_end_s or 0.0)
+    sim = model.simulate(ps, "smooth", t_end_s=t_end, rate_hz=1000.0)
     rows = []
     for c, y, s in zip(d.channels, d.y, d.sigma, strict=True):
         ok = np.isfinite(y)
@@ -26,7 +35,7 @@ def validate(car: model.ParameterSet | str, run, window: tuple[float, float] | N
         rms = float(np.sqrt(np.mean((ym - y[ok]) ** 2)))
         rows.append({"channel": c, "rms": rms, "sigma": float(s), "rms_sigma": rms / s,
                      "samples": int(ok.sum())})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows), sim
 
 
 def _hats(x: np.ndarray, grid: list[float]) -> np.ndarray:
