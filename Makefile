@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench report clean
 
 $(PY):
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; install Python 3.11 or run make PYTHON=python3"; exit 2; }
@@ -29,5 +29,8 @@ lint: $(STAMP)
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(PY) $$b || exit 1; done
 
+report: $(STAMP)  # every notebook executed, as HTML in reports/ (not committed)
+	$(PY) -m tuner.notebooks --out reports
+
 clean:
-	rm -rf $(VENV) studies/out .pytest_cache
+	rm -rf $(VENV) studies/out reports .pytest_cache

@@ -22,12 +22,19 @@ _TO_SI = {"_g": ("_kg", 1e-3), "_mm": ("_m", 1e-3), "_rpm": ("_rad_s", math.pi /
 
 @dataclass(frozen=True)
 class Sharpness:
-    """Widths of the smooth formulation's switches (smaller is sharper)."""
+    """Widths of the smooth formulation's switches (smaller is sharper).
 
-    finger_width_rad: float = 4e-4
+    The finger, timer and table widths are set so that the smooth run at given parameters
+    stays within a fraction of the logger noise of the switched reference (seed 000's logic):
+    at the true car of the bundled runs, 0.19-0.6 of the injected noise in acceleration and
+    0.05-0.18 in cannon pressure, against 1.2-2.9 and 0.6-0.7 with the former widths (4e-4
+    rad, 5 ms, 0.05), for 5-15 % more integrator steps [ours; tests/integration/
+    test_fidelity.py]. ``COLLOCATION`` keeps the former widths for the fit's 20 ms mesh."""
+
+    finger_width_rad: float = 1.2e-4
     clutch_slip_width_rad_s: float = 2.0
-    timer_width_s: float = 5e-3
-    table_width_frac: float = 0.05
+    timer_width_s: float = 1.5e-3
+    table_width_frac: float = 0.015
     pressure_width_Pa: float = 2e4
     volume_width_m3: float = 2e-8
     clamp_width_N: float = 50.0
@@ -39,6 +46,14 @@ class Sharpness:
     def scaled(self, factor: float) -> Sharpness:
         """All widths times ``factor`` (``factor`` < 1 sharpens)."""
         return Sharpness(**{f.name: getattr(self, f.name) * factor for f in fields(self)})
+
+    @classmethod
+    def collocation(cls) -> Sharpness:
+        """The widths a collocation mesh of 20 ms intervals (degree 3) resolves: a timer step
+        or a finger release spread over several collocation points, so that their times
+        have a gradient in the NLP. The fit solves there, then refines on the simulated
+        model at the default widths (tuner/identify/fit.py)."""
+        return cls(finger_width_rad=4e-4, timer_width_s=5e-3, table_width_frac=0.05)
 
 
 def _si_name(key: str) -> tuple[str, float]:

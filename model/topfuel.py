@@ -67,14 +67,22 @@ class TopFuel:
         return self.n_fingers + self.n_timers if self.formulation == "switched" else 0
 
 
+# [ours] the starting finger's tip angle at the hit, this far short of its release, and the
+# switched latch's re-catch band: a physical setting of the starting finger (and of the latch),
+# fixed whatever the smooth formulation's widths, so that a sharper smooth model converges to
+# the same switched run. Equal to the default finger width, where the smooth release, centred
+# on the switched one, starts at the hit too.
+START_MARGIN_RAD = 4e-4
+
+
 def start_position_m(fp: dict, prm: dict):
-    """Bearing position at the hit: the starting finger one finger-width before its release
-    (eq 7 = eq 8 less a width), so that it is "released as soon as the cannon moves" [seed]
-    and the smooth release, centred on the switched one, starts at the hit too."""
+    """Bearing position at the hit: the starting finger ``START_MARGIN_RAD`` before its
+    release (eq 7 = eq 8 less the margin), so that it is "released as soon as the cannon
+    moves" [seed]."""
     onehot = prm["setup.clutch.start_onehot"]
     L_e = ca.dot(onehot, fp["L_e_m"])
     th_r = ca.dot(onehot, fp["theta_r_rad"])
-    return L_e * ca.sin(th_r - prm["smooth.finger_width_rad"])
+    return L_e * ca.sin(th_r - START_MARGIN_RAD)
 
 
 def _slices(p: ca.SX, lay: Layout) -> dict:
@@ -351,6 +359,5 @@ def initial_latch(lay: Layout, p: np.ndarray) -> np.ndarray:
     th_r = p[off["car.clutch.finger.theta_r_rad"]]
     onehot = p[off["setup.clutch.start_onehot"]]
     x_rel = L_e * np.sin(th_r)
-    w = float(p[off["smooth.finger_width_rad"]][0])
-    x_c0 = float(np.dot(onehot, L_e) * np.sin(np.dot(onehot, th_r) - w))
+    x_c0 = float(np.dot(onehot, L_e) * np.sin(np.dot(onehot, th_r) - START_MARGIN_RAD))
     return (x_rel < x_c0 - 1e-12).astype(float)

@@ -17,9 +17,12 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from model.errors import ModelInputError, SimulationError  # noqa: E402
 
+from . import interrupt  # noqa: E402
 from .errors import UserError  # noqa: E402
+from .units import add_units_option  # noqa: E402
 
-COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "modes", "judder", "bench")
+COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "compare", "modes", "judder",
+            "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,17 +40,38 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.register(sub)
+    add_units_option(parser)  # tuner --units si CMD, or tuner CMD --units si
+    for command_parser in sub.choices.values():
+        add_units_option(command_parser, per_command=True)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    with interrupt.handling():  # Ctrl-C: CasADi must not swallow it (tuner/interrupt.py)
+        code = _main(argv)
+    if code == interrupt.EXIT_CODE and argv is None:  # the command line, interrupted: go now
+        for stream in (sys.stdout, sys.stderr):  # (freeing the solvers' graphs at exit
+            try:                                 # takes another 0.5 s)
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        try:
+            interrupt.check()  # pressed while the command loaded
+            return int(args.func(args) or 0)
+        except Exception as exc:
+            interrupt.reraise_if_interrupted(exc)  # a failure the interrupt caused
+            raise
     except (ModelInputError, UserError) as exc:
         print(f"tuner {args.command}: error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", 2)
@@ -57,9 +81,22 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into head and closed: not an error
         sys.stderr.close()
         return 0
-    except KeyboardInterrupt:
-        print(f"tuner {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except OSError as exc:  # the file system said no (permissions, full disk, a folder)
+        print(f"tuner {args.command}: error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:  # one line: what was kept, how to go on
+        print(f"tuner {args.command}: interrupted" + (f"; {exc}" if str(exc) else ""),
+              file=sys.stderr)
+        return interrupt.EXIT_CODE
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for a file-system error: the path and what the system said."""
+    what = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        where = f"{exc.filename} -> {exc.filename2}" if exc.filename2 else f"{exc.filename}"
+        return f"{where}: {what}"
+    return what
 
 
 if __name__ == "__main__":

@@ -12,7 +12,12 @@ from typing import Any
 
 import tomli_w
 
-from ..air import air_density_kg_m3, density_altitude_ft, pressure_at_altitude_Pa
+from ..air import (
+    air_density_kg_m3,
+    air_to_si,
+    density_altitude_ft,
+    pressure_at_altitude_Pa,
+)
 from ..errors import ModelInputError
 from .spec import SCHEMAS, Leaf
 from .validate import validate
@@ -102,6 +107,8 @@ class ParameterSet:
         car_c = validate(car, SCHEMAS["car"], sources["car"])
         counts = {"fingers": len(car_c["clutch"]["finger"])}
         setup_c = validate(setup, SCHEMAS["setup"], sources["setup"], counts)
+        if isinstance(track, dict) and "air" in track:  # race units (degF, inHg, DA) to SI
+            track = dict(track, air=air_to_si(track["air"], sources["track"]))
         track_c = validate(track, SCHEMAS["track"], sources["track"])
         ps = cls(car_c, setup_c, track_c, sources)
         ps.check()
@@ -138,7 +145,9 @@ class ParameterSet:
         air = track["air"]
         if "density_kg_m3" not in air and not {"temperature_K", "pressure_Pa"} <= set(air):
             raise ModelInputError(
-                "give density_kg_m3, or temperature_K and pressure_Pa (and relative_humidity)",
+                "give density_kg_m3, or temperature_K and pressure_Pa (and relative_humidity);"
+                " or in race units density_altitude_ft, or temperature_F and pressure_inHg (and"
+                " relative_humidity or dew_point_F)",
                 source=src["track"], key="air")
         if "density_kg_m3" in air and len(air) > 1:
             raise ModelInputError("give density_kg_m3 or the weather, not both",

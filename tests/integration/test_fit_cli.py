@@ -90,18 +90,11 @@ def test_solver_failure_exits_3_and_writes_no_car(tmp_path):
     assert not out.exists()
 
 
-def test_read_only_output_folder_is_refused_before_the_work(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        r = tuner("fit", str(REF01), "--out", str(ro / "fitted.toml"))
-    finally:
-        ro.chmod(0o755)
-    if r.returncode == 0:  # running as a user who may write anywhere (root): nothing to test
-        pytest.skip("the folder is writable for this user")
+def test_read_only_output_folder_is_refused_before_the_work():
+    """/proc: no one can create a file there, root included (root ignores chmod)."""
+    r = tuner("fit", str(REF01), "--out", "/proc/fitted.toml", "--report", "/proc/report")
     _one_line_error(r, 2, "not writable")
-    assert not (ro / "fitted.toml").exists()
+    assert "/proc" in r.stderr
 
 
 def test_a_log_without_setup_or_track_says_which_defaults(tmp_path):

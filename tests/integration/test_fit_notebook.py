@@ -14,7 +14,11 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.skipif(not (ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv").is_file(),
                     reason="reference runs not generated")
 def test_fit_report_notebook_runs(tmp_path, monkeypatch):
-    monkeypatch.setenv("TUNER_NOTEBOOK_OUTPUT", str(tmp_path / "out"))
+    """Without TUNER_NOTEBOOK_OUTPUT the report files go to a fresh temporary folder (here
+    under TMPDIR = tmp_path), never into notebooks/."""
+    monkeypatch.delenv("TUNER_NOTEBOOK_OUTPUT", raising=False)
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    before = sorted((ROOT / "notebooks").iterdir())
     nb = nbformat.read(ROOT / "notebooks" / "fit_report.ipynb", as_version=4)
     NotebookClient(nb, timeout=240, kernel_name="python3",
                    resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
@@ -24,4 +28,9 @@ def test_fit_report_notebook_runs(tmp_path, monkeypatch):
     assert "converged" in text and "NOT converged" not in text, text
     assert "| car.aero.drag_coefficient |" in text
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 2
-    assert (tmp_path / "out" / "parameters.csv").is_file()
+    assert len(list(tmp_path.glob("fit-report-*/parameters.csv"))) == 1
+    assert sorted((ROOT / "notebooks").iterdir()) == before
+    # the misfit per channel as a table, the confounded parameters in words
+    assert "rms_over_sigma" in text and "engine_speed_rad_s" in text
+    assert ("(correlation " in text or "set mostly by the prior" in text
+            or "The data separate every fitted parameter" in text), text[-3000:]

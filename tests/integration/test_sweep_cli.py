@@ -140,5 +140,5 @@ def test_demo_prints_recommendation_against_default(tmp_path):
     r = tuner("demo", "--output", str(tmp_path / "demo"))  # the demo budget (48 trials)
     assert r.returncode == 0, r.stderr
     assert "recommended changes" in r.stdout and "timeslip" in r.stdout, r.stdout
-    assert "1320ft (s)" in r.stdout
+    assert "1000ft (s)" in r.stdout and "1320ft" not in r.stdout  # the race distance
     model.ParameterSet.load(setup=tmp_path / "demo" / "best_setup.toml")

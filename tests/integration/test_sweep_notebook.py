@@ -21,5 +21,7 @@ def test_sweep_report_notebook_runs(tmp_path, monkeypatch):
                      for o in outputs)
     assert "16 trials (16 new)" in text, text
     assert "best setup file:" in text and "recommended" in text
-    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 2
+    # the importance chart, the history and the time-against-wear plot
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3, text
     assert (tmp_path / "out" / "best_setup.toml").exists()
+    assert not (ROOT / "notebooks" / "sweep_report_out").exists()

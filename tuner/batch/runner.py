@@ -8,12 +8,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .. import interrupt
 from ..errors import UserError
 from .job import Job
 from .store import TABLE, Store
@@ -98,8 +100,6 @@ def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None
               scheduler: str | None = None, fresh: bool = False, retry_failed: bool = False,
               log: Callable[[str], None] | None = None) -> BatchSummary:
     """Fit every task of ``job`` not yet recorded in ``output``."""
-    from distributed import as_completed
-
     t0 = time.perf_counter()
     say = log or (lambda s: None)
     store = Store(output)
@@ -114,22 +114,12 @@ def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None
     if skipped:
         say(f"batch: {skipped} of {len(tasks)} fits already in {store.root / TABLE}")
     if todo:
-        with _client(workers, scheduler) as client:
-            n_workers = _check_versions(client)
-            say(f"batch {job.name}: {len(todo)} fits ({job.mode}) on {n_workers} worker"
-                f"{'s' if n_workers != 1 else ''}")
-            by_key = {}
-            for t in sorted(todo, key=_cost_hint, reverse=True):
-                f = client.submit(run_task, t.to_dict(), job.free, job.fit, pure=False,
-                                  key=f"fit-{t.id}-{os.urandom(4).hex()}",
-                                  priority=int(_cost_hint(t) // 1000))
-                by_key[f.key] = (f, t)
-            try:
-                _collect(as_completed([f for f, _ in by_key.values()]), by_key, store,
-                         len(todo), say, t0)
-            except BaseException:
-                client.cancel([f for f, _ in by_key.values()], force=True)
-                raise
+        try:
+            n_workers = _fit_all(job, todo, store, workers, scheduler, say, t0)
+        except KeyboardInterrupt:  # Ctrl-C: the cluster is stopped, recorded fits are kept
+            kept = len(store.finished())
+            raise interrupt.Interrupted(f"{kept} fits recorded in {store.root / TABLE}; rerun "
+                                        f"the same command to resume") from None
     table = store.table()
     ids = {t.id for t in tasks}
     mine = table[table["id"].isin(ids)]
@@ -146,6 +136,40 @@ def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None
     return summary
 
 
+def _fit_all(job: Job, todo: list, store: Store, workers: int | None, scheduler: str | None,
+             say, t0: float) -> int:
+    """Submit the fits and record each as it finishes; returns the number of workers. Ctrl-C
+    (``interrupt.Interrupted``) while fits run: they are cancelled and the cluster closed (its
+    start and close are not cut short), what is recorded stays."""
+    from distributed import as_completed
+
+    with _client(workers, scheduler) as client:
+        by_key: dict = {}
+        pids: list[int] = []  # the embedded cluster's worker processes
+        try:
+            with interrupt.interruptible():
+                n_workers = _check_versions(client)
+                if not scheduler:
+                    pids = list(client.run(os.getpid).values())
+                say(f"batch {job.name}: {len(todo)} fits ({job.mode}) on {n_workers} worker"
+                    f"{'s' if n_workers != 1 else ''}")
+                for t in sorted(todo, key=_cost_hint, reverse=True):
+                    f = client.submit(run_task, t.to_dict(), job.free, job.fit, pure=False,
+                                      key=f"fit-{t.id}-{os.urandom(4).hex()}",
+                                      priority=int(_cost_hint(t) // 1000))
+                    by_key[f.key] = (f, t)
+                _collect(as_completed([f for f, _ in by_key.values()]), by_key, store,
+                         len(todo), say, t0)
+        except BaseException as exc:
+            if isinstance(exc, KeyboardInterrupt):  # their fits in flight are lost anyway:
+                for pid in pids:  # do not wait for IPOPT to notice (4 s to close, else)
+                    with contextlib.suppress(OSError):
+                        os.kill(pid, signal.SIGKILL)
+            client.cancel([f for f, _ in by_key.values()], force=True)
+            raise
+    return n_workers
+
+
 def _collect(ac, by_key, store: Store, n: int, say, t0: float) -> None:
     from distributed.scheduler import KilledWorker
 
@@ -158,7 +182,8 @@ def _collect(ac, by_key, store: Store, n: int, say, t0: float) -> None:
             out = _failed(task, f"the workers running it died ({exc})")
         except Exception as exc:  # noqa: BLE001 - an error of the task, recorded with its fit
             out = _failed(task, f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
-        store.record(out, task.to_dict())
+        with interrupt.deferred():  # a fit's folder and row are written whole
+            store.record(out, task.to_dict())
         k += 1
         cost = out["row"].get("cost")
         w = min(n, 30)

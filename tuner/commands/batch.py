@@ -7,6 +7,7 @@ import json
 import sys
 
 from ..errors import UserError
+from ..output import check_folder
 
 
 def register(sub) -> None:
@@ -44,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--workers is for the embedded cluster; a --scheduler has its own "
                         "workers")
     out = args.output or f"studies/out/{job.name}"
+    check_folder(out)  # before any work: one line naming the folder
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (
         lambda s: print(s, flush=True))
     s = run_batch(job, out, workers=args.workers, scheduler=args.scheduler, fresh=args.fresh,

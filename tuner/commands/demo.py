@@ -9,12 +9,11 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from model import simulate
-
 from ..errors import UserError
 from ..search import Options, prepare, run
 from ..search.conditions import baseline, objective_metric
-from ..search.report import INCREMENTS, SPEEDS, summarize, write_outputs
+from ..search.identity import fingerprint
+from ..search.report import INCREMENTS, SPEEDS, baseline_lines, summarize, write_outputs
 from ..search.runner import Context, open_study
 from ..search.space import Space
 from ..search.storage import journal_path
@@ -23,6 +22,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DEMO_STUDY = ROOT / "studies" / "demo.toml"
 DEMO_RUN = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
 DEMO_FREE = "clutch_mu,aero,timers,engine_multiplier,sensor_lag"  # timers: the logged run's
+# the demo's own folder: `tuner sweep studies/demo.toml` (studies/out/demo/) runs the study on
+# the car the file names, the demo on the car it fits; they must not share a journal
+DEMO_OUTPUT = ROOT / "studies" / "out" / "tuner-demo"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run the bundled demo study (studies/demo.toml) from scratch and print the "
                     "recommended setup and its timeslip against the default setup.")
     p.add_argument("--trials", type=int, help="trials (default: the demo study's budget)")
-    p.add_argument("--output", type=Path, help="output folder (default: studies/out/demo/)")
+    p.add_argument("--output", type=Path,
+                   help="output folder (default: studies/out/tuner-demo/)")
     p.add_argument("--seed", type=int, help="sampler seed")
     p.add_argument("--no-fit", action="store_true",
                    help="sweep on the default car instead of the car fitted to a bundled run")
@@ -63,7 +66,8 @@ def fitted_car(output: Path) -> Path | None:
 def main(args: argparse.Namespace) -> int:
     if not DEMO_STUDY.is_file():
         raise UserError(f"{DEMO_STUDY}: the demo study is missing from this installation")
-    options = Options(trials=args.trials, output=args.output, seed=args.seed, workers=1)
+    options = Options(trials=args.trials, output=args.output or DEMO_OUTPUT, seed=args.seed,
+                      workers=1, study_name="demo")  # always afresh: no version to resolve
     ctx = prepare(DEMO_STUDY, options)
     journal = journal_path(ctx.output)
     if journal.exists():  # the demo always starts afresh
@@ -74,7 +78,8 @@ def main(args: argparse.Namespace) -> int:
             study = dataclasses.replace(ctx.study, car=str(car))
             base = baseline(study)
             ctx = Context(study, ctx.options, ctx.output, Space(study, base),
-                          objective_metric(study, base), None)
+                          objective_metric(study, base), None, study_name=ctx.name,
+                          identity=fingerprint(study, base))
             print(f"demo: sweeping on the fitted car {car}")
     print(f"demo: {ctx.study.description}")
     result = run(ctx)
@@ -85,7 +90,7 @@ def main(args: argparse.Namespace) -> int:
           f"{summary['n_feasible']} inside every limit")
     for note in ctx.notes:
         print(f"note: {note}")
-    base = simulate(ctx.space.base).metrics()
+    base = summary["baseline"].get("metrics", {})
     best = summary["best"]
     if best is None:
         print("no setup stayed inside every limit; keep the default setup")
@@ -95,7 +100,8 @@ def main(args: argparse.Namespace) -> int:
         old = ctx.space.base.get(key)
         if old != new:
             print(f"  {key:28s} {_short(old)} -> {_short(new)}")
-    print("\ntimeslip        default  recommended")
+    flagged = "   (the default is flagged: see below)" if summary["baseline"].get("flags") else ""
+    print(f"\ntimeslip        default  recommended{flagged}")
     for k in INCREMENTS + SPEEDS:
         if k in base and k in best["metrics"]:
             unit = "s" if k.startswith("et_") else "mph"
@@ -103,6 +109,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {label:14s}{base[k]:8.3f}  {best['metrics'][k]:8.3f}")
     print("\nmargins to the limits (positive inside): " + ", ".join(
         f"{k} {v:.4g}" for k, v in best["margins"].items()))
+    for line in baseline_lines(summary):
+        print(line)
     print(f"\nrecommended setup: {files['best_setup']}")
     print(f"plots: {files['history_plot']}, {files['pareto_plot']}")
     return 0

@@ -7,8 +7,10 @@ import json
 import math
 import sys
 
+from .. import interrupt
 from ..errors import SolverError, UserError
 from ..runs.load import load_runs
+from ..units import units_of
 
 
 def register(sub) -> None:
@@ -101,7 +103,8 @@ def _timeslip(args: argparse.Namespace, runs: list) -> int:
         raise UserError("fit one timeslip at a time")
     run = runs[0]
     groups = parse_groups(args.free)
-    ts = fit_timeslip(run_params(run, args.car), run.timeslip, groups)
+    with interrupt.interruptible():  # Ctrl-C stops the simulations: exit 130, nothing written
+        ts = fit_timeslip(run_params(run, args.car), run.timeslip, groups)
     rel = ts.relative_errors()
     out = {"status": ts.status, "success": ts.success,
            "params": dict(zip(ts.names, map(float, ts.factors), strict=True)),
@@ -134,10 +137,12 @@ def _timeslip(args: argparse.Namespace, runs: list) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from ..identify.fit import fit, parse_groups
-    from ..output import check_writable
+    from ..output import check_folder, check_writable
 
     if args.out:
         check_writable(args.out, (".toml",), "fitted cars")
+    if args.report:
+        check_folder(args.report)
     runs = load_runs(args.runs, args.channel_map)
     notes = _apply_files(runs, args)
     slips = [r for r in runs if getattr(r, "timeslip", None) and len(r.data) == 0]
@@ -152,11 +157,12 @@ def run(args: argparse.Namespace) -> int:
     sigma = _sigma(args.sigma)
     log = (lambda s: print(s, file=sys.stderr)) if args.json else print
     try:
-        res = fit(runs, groups, car=args.car, window=window, sigma=sigma,
-                  intervals_per_s=args.intervals_per_s, degree=args.degree,
-                  hessian=args.hessian, max_rate_hz=args.max_rate_hz, max_iter=args.max_iter,
-                  multiplier_step_s=args.multiplier_step or None,
-                  skip_start_s=max(0.0, args.skip_start), log=log)
+        with interrupt.interruptible():  # Ctrl-C stops IPOPT and CVODES: exit 130, no files
+            res = fit(runs, groups, car=args.car, window=window, sigma=sigma,
+                      intervals_per_s=args.intervals_per_s, degree=args.degree,
+                      hessian=args.hessian, max_rate_hz=args.max_rate_hz,
+                      max_iter=args.max_iter, multiplier_step_s=args.multiplier_step or None,
+                      skip_start_s=max(0.0, args.skip_start), log=log)
     except RuntimeError as exc:  # CasADi / IPOPT internal failure
         raise SolverError(f"the solver failed: {str(exc).splitlines()[-1]}") from None
     if args.json:
@@ -165,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         from ..identify.report import summary_text
 
         print(res.table().to_string(index=False, float_format=lambda v: f"{v:.5g}"))
-        print(summary_text(res))
+        print(summary_text(res, units_of(args)))
     for n in notes:
         print(f"note: {n}", file=sys.stderr if args.json else sys.stdout)
     res.require_success()  # a failed fit writes nothing: no car, no report

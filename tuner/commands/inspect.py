@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from model.air import air_to_si
+from model.errors import ModelInputError
+
 from ..output import FIGURE_SUFFIXES, check_writable, dumps
+from ..units import Units, air_summary, display, units_of
 
 
 def register(subparsers) -> None:
@@ -22,22 +26,24 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..runs import load_run
 
+    if args.plot:
+        check_writable(args.plot, FIGURE_SUFFIXES, "plots")
     r = load_run(args.run, channel_map=args.channel_map)
     summary = r.summary()
     if args.plot:
-        check_writable(args.plot, FIGURE_SUFFIXES, "plots")
         from ..runs.plot import plot_run
 
-        plot_run(r, args.plot)
+        plot_run(r, args.plot, units_of(args))
         summary["plot"] = args.plot
     if args.json:
         print(dumps(summary))
     else:
-        print(format_table(summary))
+        print(format_table(summary, units_of(args)))
     return 0
 
 
-def format_table(s: dict) -> str:
+def format_table(s: dict, units: Units = "race") -> str:
+    """The human summary; channel ranges in race units (rpm, mph, psi, g, degF ...) or SI."""
     prov = s["provenance"]
     kind = {True: "SYNTHETIC", False: "real"}.get(prov.get("synthetic"), "origin unknown")
     out = [f"run {s['name']}  ({kind}, {prov['format']}: {prov['file']})"]
@@ -51,14 +57,16 @@ def format_table(s: dict) -> str:
     else:
         out.append(f"hit: logger time {prov['hit_logger_time_s']:.3f} s ({prov['hit_from']})")
         out.append(f"valid window: {t0:.3f} to {t1:.3f} s after the hit ({prov['window_from']})")
-        out.append(f"{'channel':<24} {'column':<20} {'unit':<6} {'rate_hz':>8} {'samples':>8} "
-                   f"{'min (SI)':>12} {'max (SI)':>12}")
+        out.append(f"{'channel':<24} {'column':<20} {'file':<6} {'rate_hz':>8} {'samples':>8} "
+                   f"{'min':>10} {'max':>10} unit")
         for name, c in s["channels"].items():
+            lo, unit = display(name, c["min"], units) if c["min"] is not None else (None, "")
+            hi, _ = display(name, c["max"], units) if c["max"] is not None else (None, "")
+            lo_s, hi_s = (f"{v:>10.4g}" if v is not None else f"{'':>10}" for v in (lo, hi))
             out.append(f"{name:<24} {str(c['column']):<20} {str(c['file_unit']):<6} "
-                       f"{c['rate_hz']:>8.2f} {c['samples']:>8d} {c['min']:>12.4g} "
-                       f"{c['max']:>12.4g}")
+                       f"{c['rate_hz']:>8.2f} {c['samples']:>8d} {lo_s} {hi_s} {unit}")
     if s["track"]:
-        out.append(f"track: {s['track'].get('name', '?')}, {s['track'].get('air')}")
+        out.append(f"track: {s['track'].get('name', '?')}, {_air_line(s['track'], units)}")
     if s["setup"]:
         out.append(f"setup: {s['setup'].get('name', '(unnamed)')}")
     out.append(f"warnings: {len(s['warnings'])}")
@@ -67,3 +75,14 @@ def format_table(s: dict) -> str:
         out.append(f"plot: {s['plot']}")
     return "\n".join(out)
 
+
+
+def _air_line(track: dict, units: Units) -> str:
+    """The sidecar's weather (SI or race units) as one line with its density altitude."""
+    air = track.get("air")
+    if not isinstance(air, dict):
+        return "air not given"
+    try:
+        return air_summary(air_to_si(air), units)
+    except (ModelInputError, KeyError, TypeError, ValueError):
+        return f"air {air}"

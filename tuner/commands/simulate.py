@@ -15,6 +15,23 @@ from ..output import (
     save_figure,
     write_table,
 )
+from ..plausibility import flags
+from ..units import (
+    G_M_S2,
+    M_S_PER_MPH,
+    RAD_S_PER_RPM,
+    Units,
+    air_summary,
+    column_units,
+    fmt_accel,
+    fmt_density_altitude,
+    fmt_psi,
+    fmt_rpm,
+    fmt_slip,
+    fmt_temperature,
+    fmt_wear,
+    units_of,
+)
 from .common import add_param_options, load_params
 
 SHAKE_KEYS = ("shake_margin", "shake_margin_s", "shake_frequency_hz")
@@ -60,41 +77,55 @@ def run(args: argparse.Namespace) -> int:
         ps = ps.set("track.distance_ft", args.distance_ft)
     sim = simulate(ps, args.formulation, rate_hz=args.rate_hz)
     metrics = sim.metrics()
+    warnings = flags(sim, ps)  # smoke, bog, over-rev, early lock-up
     if args.out:
-        write_table(sim.data, args.out)
+        write_table(sim.data, args.out, units=column_units(sim.data.columns))
     if args.plot:
-        from ..plots import run_figure
+        from ..compare_plot import compare_figure  # the channels and marks of `compare`
+        from ..traces import from_simulation
 
-        save_figure(run_figure(sim.data, f"{ps.car['name']} / {ps.setup['name']} "
-                                         f"({args.formulation})"), args.plot)
+        trace = from_simulation(ps.setup["name"], sim, "setup", ps.sources.get("setup", ""))
+        save_figure(compare_figure([trace], "time", f"{ps.car['name']} / {ps.setup['name']} "
+                                   f"({args.formulation})", detail=True), args.plot)
     if args.json:
         for key in SHAKE_KEYS:  # the same keys for both formulations
             metrics.setdefault(key, None)
-        print(dumps(metrics))
+        print(dumps({**metrics, "warnings": warnings}))
     else:
         print(format_metrics(metrics, f"{ps.car['name']}, setup {ps.setup['name']}, "
-                                      f"{ps.track['name']}, {args.formulation}"))
+                                      f"{ps.track['name']}, {args.formulation}",
+                             units=units_of(args), air=ps.track["air"]))
+        for line in warnings:
+            print(f"warning: {line}")
     return 0
 
 
-def format_metrics(m: dict, title: str) -> str:
-    lines = [title, f"{'mark':>8} {'ET (s)':>8} {'mph':>8}"]
+def format_metrics(m: dict, title: str, units: Units = "race", air: dict | None = None) -> str:
+    """The human summary, in race units (degF, inHg, thou, %, mph, rpm, g, psi) or ``si``."""
+    si = units == "si"
+    lines = [title, f"{'mark':>8} {'ET (s)':>8} {'m/s' if si else 'mph':>8}"]
     for label, et, mph in SLIP_ROWS:
         if et in m:
-            speed = f"{m[mph]:8.2f}" if mph and mph in m else f"{'':>8}"
+            v = m[mph] * M_S_PER_MPH if si and mph in m else m.get(mph)
+            speed = f"{v:8.2f}" if mph and mph in m else f"{'':>8}"
             lines.append(f"{label:>8} {m[et]:8.3f} {speed}")
+    weather = air_summary(air, units) if air else (
+        f"{m['air_density_kg_m3']:.4f} kg/m3, "
+        f"{fmt_density_altitude(m['density_altitude_ft'], units)}")
+    rpm = (lambda x: fmt_rpm(x * RAD_S_PER_RPM, units))  # noqa: E731
     lines += [
-        f"air {m['air_density_kg_m3']:.4f} kg/m3, density altitude "
-        f"{m['density_altitude_ft']:.0f} ft; peak boost {m.get('peak_boost_psi', float('nan')):.0f}"
-        f" psi",
-        f"peak acceleration {m['peak_accel_g']:.2f} g, clutch lock-up {m['lockup_s']:.2f} s",
-        f"peak tyre slip {m['peak_tyre_slip']:.3f}, peak clutch temperature "
-        f"{m['peak_clutch_temp_K']:.0f} K, pack wear {m['wear_mm']:.3f} mm",
-        f"engine {m['engine_rpm_min_after_0_3s']:.0f}-{m['engine_rpm_max_after_0_3s']:.0f} rpm "
-        f"after 0.3 s; energy audit residual {m['energy_residual'] * 100:.4f} % of engine work",
+        f"air {weather}; peak boost {fmt_psi(m.get('peak_boost_psi'), units)}",
+        f"peak acceleration {fmt_accel(m['peak_accel_g'] * G_M_S2, units)}, clutch lock-up "
+        f"{m['lockup_s']:.2f} s",
+        f"peak tyre slip {fmt_slip(m['peak_tyre_slip'], units)}, peak clutch temperature "
+        f"{fmt_temperature(m['peak_clutch_temp_K'], units)}, pack wear "
+        f"{fmt_wear(m['wear_mm'] * 1e-3, units)}",
+        f"engine {rpm(m['engine_rpm_min_after_0_3s'])} to {rpm(m['engine_rpm_max_after_0_3s'])}"
+        f" after 0.3 s; energy audit residual {m['energy_residual'] * 100:.4f} % of engine work",
     ]
     if "accel_g_at_2_5s" in m:
-        lines.append(f"at 2.5 s: {m['accel_g_at_2_5s']:.2f} g, {m['engine_rpm_at_2_5s']:.0f} rpm")
+        lines.append(f"at 2.5 s: {fmt_accel(m['accel_g_at_2_5s'] * G_M_S2, units)}, "
+                     f"{rpm(m['engine_rpm_at_2_5s'])}")
     if m.get("shake_margin") is not None:
         lines.append(f"shake margin (least damping of the tyre-shake modes) "
                      f"{m['shake_margin']:.3f} at {m['shake_margin_s']:.2f} s, "

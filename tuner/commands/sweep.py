@@ -8,8 +8,16 @@ from pathlib import Path
 
 from ..output import dumps
 from ..search import Options, prepare, run
-from ..search.report import summarize, table, write_outputs
+from ..search.report import (
+    COUNT_KEYS,
+    baseline_lines,
+    counts_text,
+    summarize,
+    table,
+    write_outputs,
+)
 from ..search.runner import open_study
+from ..units import Units, air_summary, units_of
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,6 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="sampler seed (worker k uses seed + k)")
     p.add_argument("--fsync", action="store_true", help="journal: fsync every record (survives "
                    "a machine crash; slower). A killed process never loses a record either way")
+    p.add_argument("--fresh", action="store_true", help="the study file or its car changed: "
+                   "start a new study beside the old one (<name>.v2 in OUTPUT/v2/; the old "
+                   "trials stay untouched)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no table")
     p.set_defaults(func=main)
 
@@ -49,28 +60,26 @@ def sweep(study: Path, options: Options) -> tuple[dict, list[str]]:
 def main(args: argparse.Namespace) -> int:
     options = Options(trials=args.trials, workers=args.workers, storage=args.storage,
                       output=args.output, seed=args.seed, progress=not args.json,
-                      fsync=args.fsync)
+                      fsync=args.fsync, fresh=args.fresh)
     summary, errors = sweep(args.study, options)
     for e in errors:
         print(f"tuner sweep: warning: {e}", file=sys.stderr)
     if args.json:
-        print(dumps({k: summary[k] for k in ("best", "top", "n_trials", "n_feasible", "wall_s",
-                                             "n_new_trials", "objective", "conditions",
-                                             "importances", "files", "notes")}))
+        print(dumps({k: summary[k] for k in (
+            "study", "study_version", "best", "top", "baseline", "gain_s", *COUNT_KEYS,
+            "wall_s", "n_new_trials", "objective", "conditions", "importances", "files",
+            "notes")}))
     else:
-        print(report_text(summary))
+        print(report_text(summary, units_of(args)))
     return 1 if errors else 0
 
 
-def report_text(summary: dict) -> str:
-    """The human report: counts, top table, importances, files, notes."""
+def report_text(summary: dict, units: Units = "race") -> str:
+    """The human report: counts, weather (race units or SI), top table, importances, files."""
     c = summary["conditions"]
-    lines = [f"study {summary['study']}: {summary['n_trials']} trials "
-             f"({summary['n_new_trials']} new, {summary['n_feasible']} inside every limit, "
-             f"{summary['n_failed']} failed) in {summary['wall_s']:.1f} s",
+    lines = [f"study {summary['study']}: {counts_text(summary)} in {summary['wall_s']:.1f} s",
              f"conditions: {c['distance_ft']:g} ft, grip {c['grip_factor']:g}, air "
-             f"{c['air']['density_kg_m3']:.4f} kg/m3 (density altitude "
-             f"{c['air']['density_altitude_ft']:.0f} ft); objective {summary['objective']}"
+             f"{air_summary(c['air'], units)}; objective {summary['objective']}"
              + (f" to {summary['target_s']:g} s" if summary["target_s"] is not None else "")
              + (f" and {summary['second_objective']}" if summary["second_objective"] else ""),
              "", "top setups (m: margin to each limit, positive inside):", table(summary)]
@@ -83,6 +92,7 @@ def report_text(summary: dict) -> str:
     files = summary.get("files", {})
     if "best_setup" in files:
         lines += ["", f"best setup: {files['best_setup']} (tuner simulate --setup FILE)"]
+        lines += baseline_lines(summary)
     else:
         lines += ["", "no setup stayed inside every limit: nothing recommended"]
     lines += [f"plots: {files.get('history_plot')}, {files.get('pareto_plot')}"]

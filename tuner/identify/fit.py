@@ -9,11 +9,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 import model
+from tuner import interrupt
 from tuner.errors import UserError
 
 from . import covariance as cov_mod
 from . import polish as polish_mod
-from . import problem, shooting, solve, start
+from . import problem, solve, start
+from . import shooting as shooting_mod
 from .result import DEPARTS_STATUS, FitResult, make_result
 
 
@@ -95,12 +97,13 @@ def warm_start(prob: problem.Problem, z: np.ndarray | None) -> np.ndarray | None
 
     if z is None:
         return None
-    sharp = problem.sharpness_vector(model.Sharpness())
+    sharp = problem.sharpness_vector(model.Sharpness.collocation())
     parts = [z]
     for r, rn in enumerate(prob.runs):
         try:
             xs = simulate_states(rn.m, prob.p_of(z, r, sharp), rn.mesh.times_s())
-        except RuntimeError:
+        except RuntimeError as exc:
+            interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
             return None
         if not np.all(np.isfinite(xs)):
             return None
@@ -112,7 +115,7 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
                        log: Callable[[str], None] | None):
     """Single shooting from the prior and from the collocation's last point; the better
     converged result wins (the start with the lower cost is not always the better basin)."""
-    sharp = sol.sharp if sol.sharp is not None else problem.sharpness_vector(model.Sharpness())
+    sharp = problem.sharpness_vector(model.Sharpness())
     starts = [np.zeros(prob.n_z)]
     z_c = sol.w[: prob.n_z]
     if np.all(np.isfinite(z_c)) and np.any(z_c != 0.0):
@@ -126,13 +129,14 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
         if log:
             log(f"  collocation failed: single shooting from the "
                 f"{'collocation point' if k == 1 else 'prior'} (cost {c0:.6g})")
-        sh = shooting.shoot(prob, z, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
+        sh = shooting_mod.shoot(prob, z, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
         if log:
             log(sh.line())
         if best is None or (sh.converged, -sh.cost) > (best.converged, -best.cost):
             best = sh
     if best is None:  # neither start simulates: shoot from the prior and report its failure
-        best = shooting.shoot(prob, starts[0], sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
+        best = shooting_mod.shoot(prob, starts[0], sharp,
+                                  max_iter=min(max_iter, SHOOTING_MAX_ITER))
     return best
 
 
@@ -234,15 +238,22 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
     sol = solve.solve(prob, hessian=hessian, homotopy=homotopy, max_iter=max_iter, log=log,
                       w0=warm_start(prob, z_stage), wall_s=budget)
     J, pol = None, None
-    departs = False
+    departs = refined = False
     if polish and sol.success:
-        pol = polish_mod.polish(prob, sol.w[: prob.n_z], sol.sharp)
+        # the collocation solved the model at the widths its mesh resolves: from its optimum,
+        # Levenberg-Marquardt on the simulated model at the default widths (the model that
+        # `tuner simulate` runs, within a fraction of the noise of the switched reference)
+        target = problem.sharpness_vector(model.Sharpness())
+        pol = shooting_mod.shoot(prob, sol.w[: prob.n_z], target, coarse_first=False,
+                                 max_iter=min(max_iter, SHOOTING_MAX_ITER))
+        pol.label = "refined on the simulated model (sensitivity LM)"
         if log:
             log(pol.line())
-        if pol.improved:
-            sol.w, sol.polish, J = pol.w, pol, pol.J
         departs = pol.departs(sol.cost_collocation)
-    if shooting and (not sol.success or departs):
+        if not departs and (pol.converged or pol.improved):
+            sol.w, sol.polish, J, sol.sharp = pol.w, pol, pol.J, target
+            refined = pol.converged
+    if shooting and (not sol.success or departs or (polish and not refined)):
         sh = _shooting_fallback(prob, sol, max_iter, log)
         if sh.converged or not departs:
             sol.fallback = sh

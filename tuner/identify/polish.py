@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from tuner import interrupt
+
 from .problem import TIMER_GAP_S, Problem
 
 SIM_RTOL = 1e-8
@@ -123,7 +125,8 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
         x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
         try:
             X = np.asarray(sim.integ(x0=x0, p=p)["xf"])
-        except RuntimeError:
+        except RuntimeError as exc:
+            interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
             return None
         X = np.hstack([x0[:, None], X])
         if not np.all(np.isfinite(X)):
@@ -177,7 +180,7 @@ def _dense(M: ca.DM) -> np.ndarray:
     if key not in _TRIPLETS:
         if len(_TRIPLETS) > 64:
             _TRIPLETS.clear()
-        _TRIPLETS[key] = tuple(np.asarray(v) for v in sp_.get_triplet())
+        _TRIPLETS[key] = tuple(np.asarray(v, dtype=np.int64) for v in sp_.get_triplet())
     rows, cols = _TRIPLETS[key]
     out = np.zeros(M.shape)
     out[rows, cols] = np.asarray(M.nonzeros())

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tuner.output import atomic_write, save_figure, write_json, write_table  # noqa: E402
+from tuner.units import Units, air_summary, display_delta  # noqa: E402
 
 from .result import FitResult, RunFit  # noqa: E402
 
@@ -99,15 +100,19 @@ def markdown_table(res: FitResult) -> str:
     return "\n".join(lines)
 
 
-def summary_text(res: FitResult) -> str:
-    """A short plain-text summary: status, cost, RMS against noise, warnings."""
+def summary_text(res: FitResult, units: Units = "race") -> str:
+    """A short plain-text summary: status, cost, each run's air (with its density altitude),
+    RMS against noise (in race units or SI), warnings."""
     cost = (f"cost {res.cost:.6g} simulated (collocation optimum {res.cost_collocation:.6g})"
             if res.polished else f"cost {res.cost:.6g}")
     out = [f"status: {res.status} ({'converged' if res.success else 'NOT converged'}), "
            f"{res.iterations} iterations, {cost}, {res.wall_s:.1f} s"]
     for r in res.runs:
+        out.append(f"  {r.name:>12s} air {air_summary(r.params.track['air'], units)}")
         for c, v in r.rms.items():
-            out.append(f"  {r.name:>12s} {c:<24s} RMS {v:10.4g}  = {v / r.sigma[c]:5.2f} sigma")
+            shown, unit = display_delta(c, v, units)
+            out.append(f"  {r.name:>12s} {c:<24s} RMS {shown:10.4g} {unit:<5s} = "
+                       f"{v / r.sigma[c]:5.2f} sigma")
     out += [f"warning: {w}" for w in res.warnings]
     return "\n".join(out)
 

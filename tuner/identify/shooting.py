@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from tuner import interrupt
+
 from .polish import Polish, _decrease, _timers_ok, at_minimum, simulate, simulated_jacobian
 from .problem import Problem
 
@@ -115,6 +117,7 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
     radius = START_RADIUS_SD
     Jy = None
     for it in range(max_iter):
+        interrupt.check()
         Jy = simulated_jacobian(prob, z, sharp, trajs, None if full else B) * m[:, None]
         H, g = Jy.T @ Jy, Jy.T @ R
         y0 = z if full else np.zeros(B.shape[1])

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 import model
+from tuner import interrupt
 
 from .polish import Polish
 from .problem import Problem, sharpness_vector
@@ -354,8 +355,9 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
           gn_iter: int = 8, log: Callable[[str], None] | None = print,
           w0: np.ndarray | None = None, wall_s: float = COLLOCATION_WALL_S,
           iter_budget: int = COLLOCATION_MAX_ITER) -> Solution:
-    """Direct solve at the target sharpness; if it fails, walk ``homotopy`` (width factors,
-    widest first) warm-starting each stage from the last.
+    """Direct solve at the target sharpness (default: ``Sharpness.collocation()``, the widths
+    the mesh resolves); if it fails, walk ``homotopy`` (width factors, widest first)
+    warm-starting each stage from the last.
 
     ``gn-exact`` (default): up to ``gn_iter`` Gauss-Newton iterations (cheap, and enough on
     their own when the residuals are small), then, if not converged, the exact Hessian
@@ -393,7 +395,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     def spent() -> bool:
         return left() <= 5.0 or iters_left() <= 0
 
-    base = sharpness_vector(sharpness or model.Sharpness())
+    base = sharpness_vector(sharpness or model.Sharpness.collocation())
     w_start = prob.w0 if w0 is None else w0
     sol = Solution(w_start.copy(), np.zeros(len(prob.lbg)))
 
@@ -407,6 +409,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
         if lamx_init is not None:
             args["lam_x0"] = lamx_init
         res = solver(**args)
+        interrupt.check()  # IPOPT stopped by Ctrl-C ends as a failed stage: not a result
         st = solver.stats()
         stg = Stage(factor, st.get("return_status", "unknown"), int(st.get("iter_count", 0)),
                     float(res["f"]), time.perf_counter() - t, kind)

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 import model
+from tuner import interrupt
 
 from .timeslip import apply_levels
 
@@ -40,7 +41,8 @@ def logged_peak_slip(run, window: tuple[float, float]) -> float:
 def _residuals(ps: model.ParameterSet, run, window) -> np.ndarray:
     try:
         sim = model.simulate(ps, t_end_s=window[1], rate_hz=100.0)
-    except model.SimulationError:
+    except model.SimulationError as exc:
+        interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
         return np.full(1, 1e3)
     d = run.data
     rows = []
@@ -61,7 +63,8 @@ def level_start(run, ps: model.ParameterSet, window: tuple[float, float],
     log_slip = logged_peak_slip(run, window)
     try:
         prior = model.simulate(ps, t_end_s=window[1]).metrics(shake=False)
-    except model.SimulationError:
+    except model.SimulationError as exc:
+        interrupt.reraise_if_interrupted(exc)
         prior = {"peak_tyre_slip": math.inf}
     if not (prior["peak_tyre_slip"] > SMOKE_SLIP and log_slip < HOOKED_SLIP):
         return ps

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 import model
+from tuner import interrupt
 from tuner.errors import SolverError, UserError
 
 # group -> (parameter names, prior sd in z units, z unit)
@@ -168,7 +169,8 @@ def fit_timeslip(ps: model.ParameterSet, slip: dict[str, float],
     def resid(z):
         try:
             m = metrics(z)
-        except model.SimulationError:
+        except model.SimulationError as exc:
+            interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
             m = np.full(len(keys), np.nan)
         r = (m - meas) / sig
         r = np.where(np.isfinite(r), r, 1e3)

@@ -15,6 +15,7 @@ class RunFileError(UserError):
     def __init__(self, file: str, message: str, *, line: int | None = None,
                  channel: str | None = None, where: str = "line"):
         self.file, self.line, self.channel, self.reason = str(file), line, channel, message
+        self.where = where
         place = self.file
         if line is not None:
             place += f" {where} {line}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..output import atomic_write
 from .errors import RunFileError
 from .raw import RawLog
 
@@ -54,7 +55,8 @@ def read_parquet(path: str, time_column: str | None = None) -> RawLog:
 
 def write_parquet(path: str, time_s: np.ndarray, columns: dict[str, tuple[np.ndarray, str]],
                   rates_hz: dict[str, float] | None = None) -> None:
-    """Write a log in the layout ``read_parquet`` reads (units in field metadata)."""
+    """Write a log in the layout ``read_parquet`` reads (units in field metadata),
+    atomically."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -67,4 +69,5 @@ def write_parquet(path: str, time_s: np.ndarray, columns: dict[str, tuple[np.nda
             meta["rate_hz"] = repr(float(rates_hz[name]))
         fields.append(pa.field(name, pa.float64(), metadata=meta))
         arrays.append(pa.array(np.asarray(values, float)))
-    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields)), path)
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp))

@@ -22,12 +22,15 @@ import optuna
 
 from model import ModelInputError, ParameterSet, SimulationError, simulate
 
+from .. import interrupt
 from ..output import json_safe
+from ..plausibility import flags
 from .space import Space
 from .study_file import LIMITS, Study
 
 PENALTY_S = 30.0  # objective of a setup that never reaches the finish line
 FAILED_VIOLATION = 10.0  # its constraint violation (any real violation ranks better)
+INTERRUPTED = "interrupted (SIGINT)"  # fail_reason of a trial that Ctrl-C stopped
 REPORTED = ("et_60ft_s", "et_330ft_s", "et_660ft_s", "mph_660ft", "et_1000ft_s",
             "mph_1000ft", "et_1320ft_s", "mph_1320ft", "peak_accel_g", "lockup_s",
             "peak_tyre_slip", "peak_clutch_temp_K", "wear_mm", "engine_rpm_min_after_0_3s",
@@ -85,7 +88,14 @@ class Objective:
     def __call__(self, trial: optuna.Trial) -> float | tuple[float, float]:
         trial.set_user_attr("worker", self._tag)
         params = self.space.suggest(trial)
-        result = self.evaluate_params(params)
+        try:
+            with interrupt.interruptible():  # Ctrl-C: this trial FAIL (optuna), no penalty
+                result = self.evaluate_params(params)
+        except KeyboardInterrupt:
+            with interrupt.deferred():  # why it failed, while it is still RUNNING
+                trial.storage.set_trial_system_attr(trial._trial_id, "fail_reason",
+                                                    INTERRUPTED)
+            raise
         trial.set_user_attr("run", {k: v for k, v in result.items() if k != "values"})
         trial.set_constraint("limits", aggregate(result["constraints"].values()))
         values = result["values"]
@@ -99,16 +109,19 @@ class Objective:
         return self._memo[key]
 
     def _evaluate(self, params: dict[str, float]) -> dict[str, Any]:
+        warnings: list[str] = []
         try:
             ps = self.space.apply(params)
             if self.evaluate is simulate_metrics:  # one simulation for metrics and shake
                 sim = simulate(ps, jit=True)  # compiled once per worker, then ~2x faster
                 metrics = dict(sim.metrics(shake=self.shake is not None))
+                warnings = flags(sim, ps)
             else:
                 metrics = dict(self.evaluate(ps))
                 if self.shake is not None:
                     metrics["shake_margin"] = float(self.shake(ps))
         except (SimulationError, ModelInputError) as exc:
+            interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C: not a result
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             values = [PENALTY_S] + ([PENALTY_S] if self.study.multi_objective else [])
             names = [*self.limits, "finish"]
@@ -126,7 +139,7 @@ class Objective:
         constraints["finish"] = 0.0  # the car reached the finish line
         return {"values": values, "metrics": {k: _clean(metrics[k]) for k in REPORTED
                                               if k in metrics},
-                "margins": margins, "constraints": constraints}
+                "margins": margins, "constraints": constraints, "flags": warnings}
 
 
 def margins_of(metrics: dict[str, float], limits: dict[str, float]

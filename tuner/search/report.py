@@ -11,12 +11,17 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from model import ModelInputError, SimulationError, simulate
 from model.params.io import write_toml
 
-from ..output import save_figure, write_json
+from ..output import json_safe, save_figure, write_json
+from ..plausibility import flags
+from ..units import air_summary
 from .conditions import describe
-from .objective import feasible, run_of
+from .identity import IDENTITY_SHA_ATTR
+from .objective import REPORTED, feasible, margins_of, run_of
 from .runner import Context
+from .study_file import LIMITS
 
 INCREMENTS = ("et_60ft_s", "et_330ft_s", "et_660ft_s", "et_1000ft_s", "et_1320ft_s")
 SPEEDS = ("mph_660ft", "mph_1000ft", "mph_1320ft")
@@ -55,38 +60,125 @@ def entry(ctx: Context, t: FrozenTrial, rank: int) -> dict[str, Any]:
             "increments_s": {k: m[k] for k in INCREMENTS if m.get(k) is not None},
             "speeds_mph": {k: m[k] for k in SPEEDS if m.get(k) is not None},
             "metrics": m, "margins": dict(run.get("margins", {})),
-            "violations": dict(run.get("constraints", {}))}
+            "violations": dict(run.get("constraints", {})), "flags": list(run.get("flags", []))}
 
 
 def summarize(ctx: Context, st: optuna.Study, wall_s: float) -> dict[str, Any]:
     """The ``--json`` object: best, top, n_trials, n_feasible, wall_s (and context)."""
-    all_trials = st.get_trials(deepcopy=False)
     order = ranked(st)
     top = [entry(ctx, t, k + 1) for k, t in enumerate(order[:ctx.study.top])]
+    base = baseline_run(ctx)
+    best = top[0] if top else None
+    gain = (base["values"][0] - best["values"][0]
+            if best is not None and base.get("values") else None)
     return {
-        "study": ctx.study.name, "objective": ctx.metric,
+        "study": ctx.name, "study_version": ctx.version,
+        "identity_sha256": st.user_attrs.get(IDENTITY_SHA_ATTR),
+        "objective": ctx.metric,
         "target_s": ctx.study.target_s, "second_objective": ctx.study.second_objective,
         "conditions": describe(ctx.space.base), "limits": dict(ctx.study.limits),
-        "best": top[0] if top else None, "top": top,
-        "n_trials": len(all_trials),
-        "n_complete": sum(t.state == TrialState.COMPLETE for t in all_trials),
-        "n_failed": sum(t.state == TrialState.FAIL for t in all_trials),
-        "n_feasible": len(order), "wall_s": wall_s,
+        "best": best, "top": top, "baseline": base, "gain_s": gain,
+        **counts(st), "wall_s": wall_s,
         "pareto": [t.number for t in pareto_front(order)] if ctx.study.multi_objective else [],
         "output": str(ctx.output),
     }
 
 
+def counts(st: optuna.Study) -> dict[str, int]:
+    """Trials by what became of them, read from the storage. ``n_complete`` (optuna's
+    COMPLETE) = feasible + infeasible (outside a limit) + no_finish (the simulation failed:
+    stored with the penalty time); with failed, pruned and running they sum to n_trials."""
+    n = dict.fromkeys(("n_feasible", "n_infeasible", "n_no_finish", "n_failed", "n_pruned",
+                       "n_running"), 0)
+    trials = st.get_trials(deepcopy=False)
+    for t in trials:
+        if t.state == TrialState.COMPLETE:
+            key = ("n_no_finish" if "error" in run_of(t) else
+                   "n_feasible" if feasible(t) else "n_infeasible")
+        else:
+            key = {TrialState.FAIL: "n_failed", TrialState.PRUNED: "n_pruned"}.get(
+                t.state, "n_running")
+        n[key] += 1
+    n["n_complete"] = n["n_feasible"] + n["n_infeasible"] + n["n_no_finish"]
+    n["n_trials"] = len(trials)
+    return n
+
+
+COUNT_KEYS = ("n_trials", "n_complete", "n_feasible", "n_infeasible", "n_no_finish",
+              "n_failed", "n_pruned", "n_running")
+
+
+def counts_text(summary: dict[str, Any]) -> str:
+    """``50 trials (4 new): 46 complete (31 inside every limit, ...), 3 failed, ...``."""
+    n = summary
+    new = f" ({n['n_new_trials']} new)" if "n_new_trials" in n else ""
+    done = [f"{n['n_feasible']} inside every limit", f"{n['n_infeasible']} outside a limit"]
+    if n["n_no_finish"]:
+        done.append(f"{n['n_no_finish']} did not finish (penalty time)")
+    rest = [f"{n['n_failed']} failed"] + [f"{n[k]} {k[2:]}" for k in ("n_pruned", "n_running")
+                                           if n[k]]
+    return (f"{n['n_trials']} trials{new}: {n['n_complete']} complete ({', '.join(done)}), "
+            + ", ".join(rest))
+
+
+def baseline_lines(summary: dict[str, Any]) -> list[str]:
+    """The best setup against the study's baseline setup, never without saying that either
+    is implausible (tuner/plausibility.py)."""
+    base, best = summary.get("baseline") or {}, summary.get("best")
+    lines = [f"warning: best setup: {f}" for f in (best or {}).get("flags", [])]
+    if best is None:
+        return lines
+    metric = summary["objective"]
+    if base.get("error") or summary.get("gain_s") is None:
+        return lines + [f"baseline setup: {base.get('error') or 'no ' + metric}: no gain "
+                        "quoted"]
+    what = metric if summary.get("target_s") is None else f"|{metric} - target|"
+    gain = summary["gain_s"]
+    line = (f"against the baseline setup: {what} {base['values'][0]:.3f} -> "
+            f"{best['values'][0]:.3f} s ({abs(gain):.3f} s {'better' if gain >= 0 else 'worse'})")
+    if base.get("flags"):
+        kinds = ", ".join(f.split(":")[0] for f in base["flags"])
+        line += (f", but the baseline itself is flagged ({kinds}): the gain is against an "
+                 "implausible run")
+    outside = [f"{k} {v:.3g}" for k, v in base.get("margins", {}).items() if v < 0]
+    if outside:
+        line += f"; the baseline is outside a limit (margin {', '.join(outside)})"
+    lines.append(line)
+    lines += [f"warning: baseline setup: {f}" for f in base.get("flags", [])]
+    return lines
+
+
+def baseline_run(ctx: Context) -> dict[str, Any]:
+    """The study's baseline setup on its conditions, judged as a trial is: objective
+    values, metrics, margins and plausibility flags (a gain is quoted against it)."""
+    try:
+        if ctx.evaluate is None:
+            sim = simulate(ctx.space.base, jit=True)  # the workers' compiled runner
+            metrics = sim.metrics(shake="shake_margin_min" in ctx.study.limits)
+            lines = flags(sim, ctx.space.base)
+        else:
+            metrics, lines = dict(ctx.evaluate(ctx.space.base)), []
+    except (SimulationError, ModelInputError) as exc:
+        return {"error": str(exc).splitlines()[0], "flags": []}
+    value = metrics.get(ctx.metric, math.nan)
+    if ctx.study.target_s is not None:
+        value = abs(value - ctx.study.target_s)
+    margins, _ = margins_of(metrics, {k: v for k, v in ctx.study.limits.items()
+                                      if k in LIMITS and LIMITS[k][0] in metrics})
+    return {"values": [value] if math.isfinite(value) else None,
+            "metrics": {k: json_safe(metrics[k]) for k in REPORTED if k in metrics},
+            "margins": margins, "flags": lines}
+
+
 def write_best_setup(ctx: Context, best: dict[str, Any], path: Path) -> Path:
     """The best setup as a setup TOML that ``ParameterSet.load(setup=path)`` accepts."""
-    name = f"{ctx.study.name}_trial{best['trial']}"
+    name = f"{ctx.name}_trial{best['trial']}"
     ps = ctx.space.apply(best["params"], name=name)
     inc = ", ".join(f"{k[3:-4]} ft {v:.3f} s" for k, v in best["increments_s"].items())
     cond = describe(ctx.space.base)
     header = (f"Best setup of study {ctx.study.name!r} (trial {best['trial']}), written by "
               f"tuner sweep.\nConditions: {cond['distance_ft']:g} ft, grip "
-              f"{cond['grip_factor']:g}, air {cond['air']['density_kg_m3']:.4f} kg/m3 "
-              f"(density altitude {cond['air']['density_altitude_ft']:.0f} ft).\n"
+              f"{cond['grip_factor']:g}, air {air_summary(cond['air'])}.\n"
               f"Predicted: {inc}.")
     path.parent.mkdir(parents=True, exist_ok=True)
     write_toml(ps.setup, path, header)

@@ -3,7 +3,12 @@ worker processes (each builds its model once), cap the total across all workers.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing as mp
+import os
+import signal
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -13,14 +18,18 @@ import optuna
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
+from .. import interrupt
 from ..errors import UserError
+from ..output import check_folder, check_writable
 from .conditions import baseline, objective_metric
-from .objective import Evaluate, Objective
+from .identity import Version, fingerprint, resolve, stamp
+from .objective import INTERRUPTED, Evaluate, Objective
 from .space import Space
 from .storage import Workers, fail_dead_local_trials, is_url, journal_path, open_storage
 from .study_file import Study, load_study
 
 COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
+STOP_S = 1.0  # Ctrl-C: how long a worker may take to mark its trial failed before SIGKILL
 
 
 @dataclass(frozen=True)
@@ -34,6 +43,8 @@ class Options:
     seed: int | None = None
     progress: bool = True
     fsync: bool = False  # journal: fsync after every append (survives a machine crash)
+    fresh: bool = False  # a changed study or car: start a new version beside the old ones
+    study_name: str | None = None  # the version to run as resolved (child processes, demo)
 
 
 @dataclass
@@ -47,6 +58,13 @@ class Context:
     metric: str
     evaluate: Evaluate | None = None
     notes: list[str] = field(default_factory=list)
+    study_name: str = ""  # the optuna study (identity.py: <name> or <name>.v<k>)
+    identity: dict = field(default_factory=dict)  # the fingerprint stored with the study
+    version: int = 1
+
+    @property
+    def name(self) -> str:
+        return self.study_name or self.study.name
 
     @property
     def total_trials(self) -> int:
@@ -77,10 +95,26 @@ def prepare(study_path: str | Path, options: Options = Options(),
         raise UserError("--trials must be at least 1")
     if options.workers is not None and options.workers < 1:
         raise UserError("--workers must be at least 1")
+    output = Path(options.output) if options.output else study.default_output
+    check_folder(output)  # before any work: one line if the outputs cannot be written
+    if not is_url(options.storage):
+        journal = journal_path(output, options.storage)
+        check_folder(journal.parent)
+        if journal.exists():
+            check_writable(journal)
     base = baseline(study)
     space = Space(study, base)
-    output = Path(options.output) if options.output else study.default_output
-    return Context(study, options, output, space, objective_metric(study, base), evaluate)
+    ident = fingerprint(study, base)
+    if options.study_name:  # resolved already (a child process of this sweep, the demo)
+        version = Version(0, options.study_name, output, True)
+    else:  # the stored version with this fingerprint, a new one, or one line and exit 2
+        version = resolve(study, output, options.storage, ident, options.fresh)
+    ctx = Context(study, options, version.output, space, objective_metric(study, base),
+                  evaluate, study_name=version.name, identity=ident, version=version.number)
+    if options.fresh and not options.study_name and version.number > 1:
+        ctx.notes.append(f"--fresh: new study {version.name!r} in {version.output}; the "
+                         f"earlier versions and their trials are untouched")
+    return ctx
 
 
 def make_sampler(ctx: Context, worker: int = 0) -> optuna.samplers.BaseSampler:
@@ -104,10 +138,12 @@ def open_study(ctx: Context, worker: int = 0) -> optuna.Study:
     directions = ["minimize", "minimize"] if ctx.study.multi_objective else ["minimize"]
     try:
         st = optuna.create_study(storage=storage, sampler=make_sampler(ctx, worker),
-                                 study_name=ctx.study.name, directions=directions,
+                                 study_name=ctx.name, directions=directions,
                                  load_if_exists=True)
     except ValueError as exc:  # e.g. the stored study has other directions
-        raise UserError(f"study {ctx.study.name!r} in the storage: {exc}") from None
+        raise UserError(f"study {ctx.name!r} in the storage: {exc}") from None
+    if worker == 0 and ctx.identity:
+        stamp(st, ctx.identity)
     if worker == 0:
         st.set_user_attr("objective_metric", ctx.metric)
         st.set_user_attr("study_file", str(ctx.study.path))
@@ -118,24 +154,67 @@ def count(st: optuna.Study, states=COUNTED) -> int:
     return len(st.get_trials(deepcopy=False, states=states))
 
 
-def run_worker(ctx: Context, worker: int, n_trials: int, progress: bool = False) -> int:
-    """Run up to ``n_trials`` trials in this process; returns how many it ran."""
+class _QuietWhenInterrupted(logging.Filter):
+    """Optuna logs a trial stopped by Ctrl-C with its traceback: not after an interrupt."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not interrupt.requested()
+
+
+_QUIET = _QuietWhenInterrupted()
+
+
+class Progress:
+    """One bar over the trials of every worker (the study's finished trials since the start),
+    refreshed after each trial of worker 0 and while it waits for the others."""
+
+    def __init__(self, st: optuna.Study, before: int, total: int):
+        from tqdm.auto import tqdm
+
+        self.st, self.before = st, before
+        self.bar = tqdm(total=total, desc="trials", unit="trial", file=sys.stderr)
+
+    def update(self, st: optuna.Study | None = None) -> None:
+        done = count(st or self.st) - self.before
+        self.bar.update(max(0, min(done, self.bar.total) - self.bar.n))
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _stop_if_interrupted(st: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+    interrupt.check()  # a Ctrl-C between trials (sampler, journal): stop before the next
+
+
+def run_worker(ctx: Context, worker: int, n_trials: int, progress: Progress | None = None
+               ) -> int:
+    """Run up to ``n_trials`` trials in this process; returns how many it ran. A Ctrl-C
+    (``interrupt.Interrupted``) stops it with the trial in flight marked FAIL."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    logging.getLogger("optuna.study._optimize").addFilter(_QUIET)
     st = open_study(ctx, worker)
     if not is_url(ctx.options.storage):
         Workers(journal_path(ctx.output, ctx.options.storage)).register()
     objective = Objective(ctx.study, ctx.space, ctx.metric, ctx.evaluate)
     before = count(st)
+    callbacks = [MaxTrialsCallback(ctx.total_trials, states=COUNTED), _stop_if_interrupted]
+    if progress is not None:
+        callbacks.append(lambda s, t: progress.update(s))
     if n_trials > 0:
-        st.optimize(objective, n_trials=n_trials, show_progress_bar=progress,
-                    callbacks=[MaxTrialsCallback(ctx.total_trials, states=COUNTED)])
+        st.optimize(objective, n_trials=n_trials, callbacks=callbacks)
     ctx.notes.extend(n for n in objective.notes if n not in ctx.notes)
     return count(st) - before
 
 
 def _child(study_path: str, options: Options, worker: int, n_trials: int) -> None:
-    ctx = prepare(study_path, options)
-    run_worker(ctx, worker, n_trials)
+    interrupt.install()  # a spawned child; a forked one has it already
+    try:
+        ctx = prepare(study_path, options)
+        run_worker(ctx, worker, n_trials)
+    except BaseException:  # the parent forwards Ctrl-C: the trial is marked, quietly out
+        if interrupt.requested():
+            sys.exit(interrupt.EXIT_CODE)
+        raise
 
 
 def shares(remaining: int, workers: int) -> list[int]:
@@ -155,6 +234,7 @@ def run(ctx: Context) -> RunResult:
     if journal is not None:
         Workers(journal).register()
     before = count(st)
+    first = len(st.get_trials(deepcopy=False))  # this run's trials are numbered from here
     done = count(st, COUNTED + (TrialState.RUNNING,))
     remaining = max(0, ctx.total_trials - done)
     n_workers = max(1, min(ctx.n_workers, remaining)) if remaining else 1
@@ -165,21 +245,68 @@ def run(ctx: Context) -> RunResult:
             raise UserError("a custom evaluation runs in one process only (workers = 1)")
         method = "spawn" if is_url(ctx.options.storage) else "fork"
         mpc = mp.get_context(method if method in mp.get_all_start_methods() else "spawn")
-        opts = replace(ctx.options, output=ctx.output, progress=False)
+        opts = replace(ctx.options, output=ctx.output, progress=False, study_name=ctx.name)
         for k in range(1, n_workers):
             p = mpc.Process(target=_child, args=(str(ctx.study.path), opts, k, share[k]),
                             name=f"sweep-worker-{k}", daemon=False)
             p.start()
             procs.append(p)
     errors: list[str] = []
+    bar = Progress(st, before, remaining) if ctx.options.progress and remaining else None
     try:
-        run_worker(ctx, 0, share[0], progress=ctx.options.progress)
+        try:
+            run_worker(ctx, 0, share[0], progress=bar)
+        finally:
+            _wait(procs, bar)  # the other workers finish their shares (Ctrl-C: Interrupted)
+    except KeyboardInterrupt:
+        raise _stopped(ctx, procs, journal, first) from None
     finally:
-        for k, p in enumerate(procs, start=1):
-            p.join()
-            if p.exitcode:
-                how = (f"signal {-p.exitcode}" if p.exitcode < 0 else f"exit code {p.exitcode}")
-                errors.append(f"worker {k} stopped with {how}; its completed trials are "
-                              "kept, rerun to resume")
+        if bar is not None:
+            bar.close()
+    for k, p in enumerate(procs, start=1):
+        if p.exitcode:
+            how = (f"signal {-p.exitcode}" if p.exitcode < 0 else f"exit code {p.exitcode}")
+            errors.append(f"worker {k} stopped with {how}; its completed trials are "
+                          "kept, rerun to resume")
     st = open_study(ctx)
     return RunResult(time.perf_counter() - t0, count(st) - before, recovered, errors)
+
+
+def _wait(procs: list[mp.process.BaseProcess], bar: Progress | None) -> None:
+    """Join the child workers, refreshing the bar; a Ctrl-C meanwhile raises Interrupted."""
+    while any(p.is_alive() for p in procs):
+        interrupt.check()
+        for p in procs:
+            p.join(0.25)
+            interrupt.check()
+        if bar is not None:
+            bar.update()
+    for p in procs:
+        p.join()
+
+
+def _stopped(ctx: Context, procs: list[mp.process.BaseProcess], journal: Path | None,
+             first: int) -> interrupt.Interrupted:
+    """After Ctrl-C: pass it on to the child workers (each marks its trial FAIL and exits),
+    SIGKILL those still running after ``STOP_S`` (a worker compiling its model does not see
+    SIGINT), mark FAIL what they left RUNNING; the interrupt to raise, saying what is kept."""
+    for p in procs:
+        if p.is_alive() and p.pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p.pid, signal.SIGINT)
+    deadline = time.monotonic() + STOP_S
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join()
+    st = open_study(ctx)
+    killed = fail_dead_local_trials(st, journal)
+    trials = st.get_trials(deepcopy=False)
+    done = sum(t.state == TrialState.COMPLETE for t in trials)
+    stopped = len(killed) + sum(t.system_attrs.get("fail_reason") == INTERRUPTED
+                                for t in trials[first:])
+    return interrupt.Interrupted(
+        f"{done} completed trials kept in the study, {stopped} stopped in flight and marked "
+        f"failed; rerun the same command to resume")

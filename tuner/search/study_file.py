@@ -6,7 +6,9 @@ one line naming the file and the dotted key. Sections (only ``study`` and ``spac
 - ``[study]`` name (output folder and optuna study name), description
 - ``[car]`` car (bundled name or TOML path, e.g. a fitted car), setup (the baseline)
 - ``[conditions]`` track, distance_ft (1000 or 1320), grip_factor, ``[conditions.air]``
-  temperature_K, pressure_Pa, relative_humidity (density by ``model.air``) or density_kg_m3
+  temperature_K, pressure_Pa, relative_humidity (density by ``model.air``) or density_kg_m3;
+  or in race units temperature_F, pressure_inHg, relative_humidity or dew_point_F, or
+  density_altitude_ft alone (ISA standard-day air), converted to SI here
 - ``[objective]`` metric (an ``et_*ft_s`` increment; default the finish line), target_s
   (minimise the distance to a target increment), second (``wear_mm`` ...: two objectives)
 - ``[limits]`` peak_tyre_slip_max, shake_margin_min, peak_clutch_temp_K_max, wear_mm_max,
@@ -26,6 +28,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from model.air import RACE_AIR_KEYS, air_to_si
+from model.errors import ModelInputError
 
 from ..errors import UserError
 
@@ -226,15 +231,20 @@ def load_study(path: str | Path) -> Study:
     air = None
     if "air" in cond.table:
         a = cond.sub("air", required=True)
+        try:  # race units (degF, inHg, dew point, density altitude) to SI, once
+            a.table = air_to_si(a.table, src, "conditions.air")
+        except ModelInputError as exc:
+            raise UserError(str(exc)) from None
         air = {}
         if "density_kg_m3" in a.table:
             air["density_kg_m3"] = a.get("density_kg_m3", float, lo=0.5, hi=1.6)
-            a.done(("density_kg_m3",))
+            a.done(("density_kg_m3", "density_altitude_ft"))
         else:
             air["temperature_K"] = a.get("temperature_K", float, lo=220.0, hi=340.0)
             air["pressure_Pa"] = a.get("pressure_Pa", float, lo=50000.0, hi=110000.0)
             air["relative_humidity"] = a.get("relative_humidity", float, 0.0, lo=0.0, hi=1.0)
-            a.done(("density_kg_m3", "temperature_K", "pressure_Pa", "relative_humidity"))
+            a.done(("density_kg_m3", "temperature_K", "pressure_Pa", "relative_humidity")
+                   + RACE_AIR_KEYS)
     cond.done(("track", "distance_ft", "grip_factor", "air"))
 
     obj = root.sub("objective")

@@ -8,7 +8,7 @@ import pytest
 
 import model
 from model.clutch import KERNEL_RATES_PER_S, KERNEL_WEIGHTS
-from model.topfuel import STATES
+from model.topfuel import START_MARGIN_RAD, STATES
 
 Q_END_W_M2 = 3.0e6  # a constant flux into the end plates since the hit (kernel states below)
 
@@ -141,7 +141,7 @@ def test_clutch_chain_by_hand(parts):
     wear, v_out, work = 3.0e-5, 5.0e-6, 3.0e6
     fl = cl["finger"]
     k0 = setup["clutch"]["starting_finger"] - 1
-    w = model.Sharpness().finger_width_rad  # the start: a finger-width before its release
+    w = START_MARGIN_RAD  # the start: this margin before its release (topfuel.start_position_m)
     x_c = fl[k0]["L_e_m"] * np.sin(fl[k0]["theta_r_rad"] - w) + v_out / car["cannon"][
         "chamber_area_m2"]  # eqs 16, 17
     clamp = cannon = 0.0

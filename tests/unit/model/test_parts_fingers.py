@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import model
 from model import fingers
+from model.topfuel import START_MARGIN_RAD
 
 # finger 1 of the Lex Joon car (a primary lever), written out so the test owns its numbers
 F1 = {
@@ -146,9 +146,8 @@ def _hand_finger_sums(ps):
     fl = car["clutch"]["finger"]
     added = [g * 1e-3 for g in setup["fingers"]["added_mass_g"]]
     k0 = setup["clutch"]["starting_finger"] - 1
-    # the starting finger one finger-width before its release (model.topfuel.start_position_m)
-    w = model.Sharpness().finger_width_rad
-    x_c0 = fl[k0]["L_e_m"] * math.sin(fl[k0]["theta_r_rad"] - w)
+    # the starting finger a fixed margin before its release (model.topfuel.start_position_m)
+    x_c0 = fl[k0]["L_e_m"] * math.sin(fl[k0]["theta_r_rad"] - START_MARGIN_RAD)
     clamp = cannon_force = 0.0
     for f, m_add in zip(fl, added, strict=True):
         m = f["base_mass_kg"] + m_add

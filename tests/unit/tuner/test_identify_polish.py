@@ -105,13 +105,15 @@ def test_a_fitted_car_whose_simulation_departs_is_refused(run, monkeypatch, tmp_
     from tuner.errors import SolverError
     from tuner.identify import fit as fit_mod
 
-    real = fit_mod.polish_mod.polish
+    real = fit_mod.shooting_mod.shoot
 
-    def departing(prob, z0, sharp, **kw):
+    def departing(prob, z0, sharp, **kw):  # the refinement from the collocation optimum
         pol = real(prob, z0, sharp, **kw)
+        if kw.get("coarse_first", True):  # the fallback's own shooting: left alone
+            return pol
         return replace(pol, cost=1e3 * pol.cost_start, cost_start=1e3 * pol.cost_start)
 
-    monkeypatch.setattr(fit_mod.polish_mod, "polish", departing)
+    monkeypatch.setattr(fit_mod.shooting_mod, "shoot", departing)
     res = fit([run], "timers,aero", intervals_per_s=10, log=None, shooting=False)
     assert not res.success and res.status == "Simulation_Departs"
     assert res.warnings[0].startswith("NOT REPRODUCED") and "tyre slip" in res.warnings[0]
@@ -128,13 +130,15 @@ def test_a_departing_collocation_hands_over_to_single_shooting(run, monkeypatch)
 
     from tuner.identify import fit as fit_mod
 
-    real = fit_mod.polish_mod.polish
+    real = fit_mod.shooting_mod.shoot
 
-    def departing(prob, z0, sharp, **kw):
+    def departing(prob, z0, sharp, **kw):  # the refinement from the collocation optimum
         pol = real(prob, z0, sharp, **kw)
+        if kw.get("coarse_first", True):  # the fallback's own shooting: left alone
+            return pol
         return replace(pol, cost=1e3 * pol.cost_start, cost_start=1e3 * pol.cost_start)
 
-    monkeypatch.setattr(fit_mod.polish_mod, "polish", departing)
+    monkeypatch.setattr(fit_mod.shooting_mod, "shoot", departing)
     res = fit([run], "timers,aero", intervals_per_s=10, log=None)
     assert res.success and res.status == "Shooting_Converged", res.status
     assert res.method.startswith("single shooting")

@@ -34,7 +34,7 @@ def test_sample_matrix_interpolates_the_polynomial():
 
 def test_collocation_defects_are_small_on_the_cvodes_trajectory():
     ps = model.ParameterSet.load()
-    lay, p = model.build_layout(ps)
+    lay, p = model.build_layout(ps, model.Sharpness.collocation())  # the widths it solves at
     m = model.build_model(lay, "smooth")
     mesh = tr.Mesh(0.0, 1.0, 50, 3, start_s=0.1)
     assert mesh.h_s[0] == pytest.approx(2e-3) and mesh.h_s[-1] == pytest.approx(0.02, rel=0.1)

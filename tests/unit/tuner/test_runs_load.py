@@ -179,6 +179,7 @@ def test_mdf_without_asammdf_says_how_to_install(tmp_path, monkeypatch):
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", no_asammdf)
+    monkeypatch.setattr("tuner.runs.mdf_log.IN_CHILD", False)  # the import is in this process
     (tmp_path / "r.mf4").write_bytes(b"MDF     4.10")
     with pytest.raises(RunFileError, match=r"pip install 'topfuel-clutch-tuner\[mdf\]'"):
         load_run(tmp_path / "r.mf4")
@@ -245,6 +246,7 @@ def test_mdf_channels_on_their_own_time_stamps(tmp_path, monkeypatch):
             yield Signal("Cannon", cols["BAR"][::5], t[::5], "bar")
 
     monkeypatch.setitem(sys.modules, "asammdf", types.SimpleNamespace(MDF=MDF))
+    monkeypatch.setattr("tuner.runs.mdf_log.IN_CHILD", False)  # the stand-in is here only
     (tmp_path / "m.toml").write_text('[columns.EngRPM]\nchannel = "engine_speed_rad_s"\n'
                                      '[columns.DS]\nchannel = "driveshaft_speed_rad_s"\n'
                                      '[columns.Cannon]\nchannel = "cannon_pressure_Pa"\n'

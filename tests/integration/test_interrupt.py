@@ -1,0 +1,138 @@
+"""Ctrl-C for real (SIGINT to the command's process): a two-worker sweep and a fit stop
+within 2 s with exit code 130 and one line; the sweep's trials in flight are FAIL (never a
+COMPLETE penalty run, never left RUNNING) and a rerun completes the study; the fit writes
+nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from tuner.search.objective import INTERRUPTED, PENALTY_S
+
+ROOT = Path(__file__).resolve().parents[2]
+REF01 = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
+TOTAL = 10
+STUDY = f"""
+[study]
+name = "ctrl_c"
+[limits]
+peak_tyre_slip_max = 0.12
+[space]
+primary_added_mass_g = {{ low = 8.0, high = 18.0, step = 0.5 }}
+secondary_added_mass_g = {{ low = 4.0, high = 12.0, step = 0.5 }}
+timer_first_ms = {{ low = 250, high = 550, step = 10 }}
+[sampler]
+seed = 5
+[budget]
+trials = {TOTAL}
+"""
+
+
+def tuner(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "tuner.cli", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def trials_of(journal: Path) -> list[optuna.trial.FrozenTrial]:
+    if not journal.exists():
+        return []
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(journal)))
+    names = [s.study_name for s in optuna.get_all_study_summaries(storage)]
+    return optuna.load_study(study_name=names[0], storage=storage).trials if names else []
+
+
+def interrupt(proc: subprocess.Popen) -> tuple[str, str, float]:
+    """SIGINT to the process; its output and how long it took to exit."""
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    return out, err, time.monotonic() - t0
+
+
+def one_line(err: str, command: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"tuner {command}: interrupted"), err
+    return lines[0]
+
+
+def test_sigint_stops_a_two_worker_sweep_and_a_rerun_completes_it(tmp_path):
+    study = tmp_path / "ctrl_c.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    journal = out / "journal.log"
+    proc = tuner("sweep", str(study), "--json", "--workers", "2", "--output", str(out))
+    parent = f":{proc.pid}"
+
+    def workers_busy() -> list[optuna.trial.FrozenTrial]:
+        done = [t for t in trials_of(journal) if t.state == TrialState.COMPLETE]
+        by_child = [t for t in done if not t.user_attrs.get("worker", "").endswith(parent)]
+        return done if len(done) >= 3 and by_child else []
+
+    t0 = time.monotonic()
+    while not workers_busy():  # both workers compiled their model and run trials
+        assert proc.poll() is None and time.monotonic() - t0 < 90, "sweep did not get going"
+        time.sleep(0.05)
+    _, err, took_s = interrupt(proc)
+    assert proc.returncode == 130, err
+    assert took_s < 2.0, f"{took_s:.2f} s to stop"
+    line = one_line(err, "sweep")
+    trials = trials_of(journal)
+    assert not [t.number for t in trials if t.state == TrialState.RUNNING]
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    assert not [t.number for t in complete if t.values[0] >= PENALTY_S
+                or "error" in t.user_attrs.get("run", {})], "an interrupted run stored COMPLETE"
+    failed = [t for t in trials if t.state == TrialState.FAIL]
+    assert failed and all(t.system_attrs.get("fail_reason") for t in failed)
+    assert any(t.system_attrs["fail_reason"] == INTERRUPTED for t in failed)
+    assert f"{len(complete)} completed trials kept" in line, line
+    pids = {int(t.user_attrs["worker"].rsplit(":", 1)[1]) for t in trials
+            if t.user_attrs.get("worker")}
+    time.sleep(0.2)
+    for pid in pids:  # every worker process is gone
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+    rerun = tuner("sweep", str(study), "--json", "--workers", "2", "--output", str(out))
+    t_rerun = time.monotonic()
+    _, err = rerun.communicate(timeout=120)
+    assert rerun.returncode == 0, err
+    after = trials_of(journal)
+    assert len(after) == TOTAL and not [t for t in after if t.state == TrialState.RUNNING]
+    assert sum(t.state == TrialState.COMPLETE for t in after) == TOTAL - len(failed)
+    assert {t.number: t.values for t in after[:len(trials)] if t.state == TrialState.COMPLETE
+            } == {t.number: t.values for t in complete}
+    print(f"\nsweep stopped in {took_s:.2f} s after {len(complete)} complete trials, "
+          f"{len(failed)} in flight marked failed ({t_rerun - t0:.1f} s); rerun completed {TOTAL} "
+          f"trials in {time.monotonic() - t_rerun:.1f} s")
+
+
+@pytest.mark.skipif(not REF01.is_file(), reason="reference runs not generated")
+def test_sigint_stops_a_fit_and_it_writes_nothing(tmp_path):
+    out, rep = tmp_path / "fitted.toml", tmp_path / "report"
+    proc = tuner("fit", str(REF01), "--free", "aero,timers", "--window", "0,2.5",
+                 "--max-rate-hz", "50", "--out", str(out), "--report", str(rep))
+    t0 = time.monotonic()
+    for line in proc.stdout:  # the problem is built: the solves start
+        if line.startswith("fit:"):
+            break
+        assert time.monotonic() - t0 < 90
+    time.sleep(1.0)  # inside IPOPT (and its CVODES polish or shooting, later)
+    assert proc.poll() is None, "the fit ended before the signal"
+    _, err, took_s = interrupt(proc)
+    assert proc.returncode == 130, err
+    assert took_s < 2.0, f"{took_s:.2f} s to stop"
+    assert one_line(err, "fit") == "tuner fit: interrupted"
+    assert not out.exists() and not list(tmp_path.glob("fitted*"))
+    assert not rep.exists() or not any(rep.iterdir())
+    print(f"\nfit stopped in {took_s:.2f} s")
