@@ -1,7 +1,7 @@
-"""Ctrl-C for real (SIGINT to the command's process): a two-worker sweep and a fit stop
-within 2 s with exit code 130 and one line; the sweep's trials in flight are FAIL (never a
-COMPLETE penalty run, never left RUNNING) and a rerun completes the study; the fit writes
-nothing."""
+"""Ctrl-C for real (SIGINT to the command's process): a two-worker sweep, a fit and a batch
+stop within 2 s with exit code 130 and one line; the sweep's trials in flight are FAIL (never
+a COMPLETE penalty run, never left RUNNING) and a rerun completes the study; the fit writes
+nothing; the batch closes its cluster (no worker process left)."""
 
 from __future__ import annotations
 
@@ -57,6 +57,18 @@ def interrupt(proc: subprocess.Popen) -> tuple[str, str, float]:
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)
     return out, err, time.monotonic() - t0
+
+
+def marked(mark: str) -> list[int]:
+    """Processes whose environment holds ``mark``."""
+    pids = []
+    for env in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            if mark.encode() in env.read_bytes():
+                pids.append(int(env.parent.name))
+        except OSError:
+            continue
+    return pids
 
 
 def one_line(err: str, command: str) -> str:
@@ -136,3 +148,27 @@ def test_sigint_stops_a_fit_and_it_writes_nothing(tmp_path):
     assert not out.exists() and not list(tmp_path.glob("fitted*"))
     assert not rep.exists() or not any(rep.iterdir())
     print(f"\nfit stopped in {took_s:.2f} s")
+
+
+@pytest.mark.skipif(not REF01.is_file(), reason="reference runs not generated")
+def test_sigint_stops_a_batch_and_its_cluster(tmp_path):
+    job = tmp_path / "t.batch.toml"
+    job.write_text(f'[batch]\nname = "t"\nruns = ["{REF01}"]\nmode = "each"\n'
+                   f'free = ["aero"]\n[batch.fit]\nwindow = [0.0, 1.2]\nmax_rate_hz = 25\n')
+    mark = f"tuner-interrupt-test-{os.getpid()}-{time.time_ns()}"  # inherited by its workers
+    proc = tuner("batch", str(job), "--workers", "1", "--output", str(tmp_path / "out"),
+                 env={**os.environ, "TUNER_TEST_MARK": mark})
+    t0 = time.monotonic()
+    for line in proc.stdout:  # the cluster is up and the fit submitted
+        if line.startswith("batch t:"):
+            break
+        assert time.monotonic() - t0 < 90
+    time.sleep(1.0)
+    assert proc.poll() is None, "the fit ended before the signal"
+    _, err, took_s = interrupt(proc)
+    assert proc.returncode == 130, err
+    assert took_s < 2.0, f"{took_s:.2f} s to stop"
+    assert "0 fits recorded" in one_line(err, "batch")
+    time.sleep(0.5)
+    assert not marked(mark), "a worker process of the batch is still running"
+    print(f"\nbatch stopped in {took_s:.2f} s")

@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_sweep_report_notebook_runs(tmp_path, monkeypatch):
     monkeypatch.setenv("TUNER_NOTEBOOK_TRIALS", "16")
     monkeypatch.setenv("TUNER_NOTEBOOK_OUTPUT", str(tmp_path / "out"))
+    before = sorted((ROOT / "notebooks").iterdir())
     nb = nbformat.read(ROOT / "notebooks" / "sweep_report.ipynb", as_version=4)
     NotebookClient(nb, timeout=240, kernel_name="python3",
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
@@ -24,4 +25,4 @@ def test_sweep_report_notebook_runs(tmp_path, monkeypatch):
     # the importance chart, the history and the time-against-wear plot
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3, text
     assert (tmp_path / "out" / "best_setup.toml").exists()
-    assert not (ROOT / "notebooks" / "sweep_report_out").exists()
+    assert sorted((ROOT / "notebooks").iterdir()) == before  # nothing beside the notebook

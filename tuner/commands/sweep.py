@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..output import dumps
 from ..search import Options, prepare, run
+from ..search.objective import binding_limit
 from ..search.report import (
     COUNT_KEYS,
     baseline_lines,
@@ -53,6 +54,8 @@ def sweep(study: Path, options: Options) -> tuple[dict, list[str]]:
     summary["notes"] = list(ctx.notes)
     if result.recovered:
         summary["notes"].append(f"trials {result.recovered} of a dead worker marked failed")
+    if not summary["n_feasible"]:  # infeasible: which limit binds
+        summary["binding_limit"] = binding_limit(st.get_trials(deepcopy=False))
     write_outputs(ctx, st, summary)
     return summary, result.worker_errors
 
@@ -68,10 +71,17 @@ def main(args: argparse.Namespace) -> int:
         print(dumps({k: summary[k] for k in (
             "study", "study_version", "best", "top", "baseline", "gain_s", *COUNT_KEYS,
             "wall_s", "n_new_trials", "objective", "conditions", "importances", "files",
-            "notes")}))
+            "notes")} | ({"binding_limit": summary["binding_limit"]}
+                         if "binding_limit" in summary else {})))
     else:
         print(report_text(summary, units_of(args)))
     return 1 if errors else 0
+
+
+def binding_text(b: dict) -> str:
+    """One line: the limit missed most often, by how many trials, and how close one came."""
+    return (f"limit missed most often: {b['limit']} ({b['n_missed']} of {b['n_trials']} "
+            f"finished trials; the nearest missed it by {-b['nearest_margin']:.4g})")
 
 
 def report_text(summary: dict, units: Units = "race") -> str:
@@ -95,6 +105,8 @@ def report_text(summary: dict, units: Units = "race") -> str:
         lines += baseline_lines(summary)
     else:
         lines += ["", "no setup stayed inside every limit: nothing recommended"]
+        if summary.get("binding_limit"):
+            lines.append(binding_text(summary["binding_limit"]))
     lines += [f"plots: {files.get('history_plot')}, {files.get('pareto_plot')}"]
     lines += [f"note: {n}" for n in summary.get("notes", [])]
     return "\n".join(lines)

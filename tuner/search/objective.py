@@ -178,3 +178,21 @@ def feasible(trial: optuna.trial.FrozenTrial) -> bool:
     return (trial.state == optuna.trial.TrialState.COMPLETE and bool(c)
             and all(v <= 0.0 for v in c.values()) and "error" not in run_of(trial))
 
+
+
+def binding_limit(trials) -> dict[str, Any] | None:
+    """The limit most trials miss (of the completed ones that reached the finish line): its
+    key, how many miss it, of how many, and the margin of the one nearest to it (limit units,
+    negative). None without such trials or when nothing is missed."""
+    runs = [run_of(t) for t in trials if t.state == optuna.trial.TrialState.COMPLETE
+            and "error" not in run_of(t) and run_of(t).get("margins")]
+    missed: dict[str, list[float]] = {}
+    for r in runs:
+        for key, margin in r["margins"].items():
+            if margin < 0.0:
+                missed.setdefault(key, []).append(float(margin))
+    if not missed:
+        return None
+    key = max(missed, key=lambda k: (len(missed[k]), max(missed[k])))
+    return {"limit": key, "n_missed": len(missed[key]), "n_trials": len(runs),
+            "nearest_margin": max(missed[key])}

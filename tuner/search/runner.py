@@ -245,6 +245,8 @@ def run(ctx: Context) -> RunResult:
             raise UserError("a custom evaluation runs in one process only (workers = 1)")
         method = "spawn" if is_url(ctx.options.storage) else "fork"
         mpc = mp.get_context(method if method in mp.get_all_start_methods() else "spawn")
+        if mpc.get_start_method() == "fork":
+            _compile_model(ctx)
         opts = replace(ctx.options, output=ctx.output, progress=False, study_name=ctx.name)
         for k in range(1, n_workers):
             p = mpc.Process(target=_child, args=(str(ctx.study.path), opts, k, share[k]),
@@ -270,6 +272,17 @@ def run(ctx: Context) -> RunResult:
                           "kept, rerun to resume")
     st = open_study(ctx)
     return RunResult(time.perf_counter() - t0, count(st) - before, recovered, errors)
+
+
+def _compile_model(ctx: Context) -> None:
+    """Compile the model (JIT) once before forking, so that forked workers inherit it: they
+    start at once, and never sit in CasADi's compiler, which runs ``system()``: a process
+    ignores SIGINT there (the signal is lost), so a Ctrl-C would not reach a worker that is
+    compiling (this process still compiles; a Ctrl-C in those seconds is lost)."""
+    from model import ModelInputError, SimulationError, simulate
+
+    with contextlib.suppress(SimulationError, ModelInputError), interrupt.interruptible():
+        simulate(ctx.space.base, jit=True)
 
 
 def _wait(procs: list[mp.process.BaseProcess], bar: Progress | None) -> None:
