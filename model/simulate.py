@@ -199,11 +199,12 @@ def _run_switched(model, lay, p, t_end, rate_hz, step_s, rtol, atol):
     q = np.zeros(len(topfuel.ENERGY))
     xs, qs, us, ts = [x.copy()], [q.copy()], [], [0.0]
     margin = model.margin
-    # the latch's band: fixed (topfuel.START_MARGIN_RAD), so that a sharper smooth model
-    # converges to this run. Narrower, a finger that wear and the bearing hold at its release
-    # point chatters between 1 ms steps; wider, the switched model keeps clamping a finger
-    # that wear has handed back to the bearing long after the smooth one has let it go
-    band = topfuel.START_MARGIN_RAD
+    # the latch's band (topfuel.LATCH_BAND_RAD): the default smooth release's half-width,
+    # where the smooth status reaches 0. Narrower, a finger that wear and the bearing hold at
+    # its release point chatters between 1 ms steps; wider, the switched model keeps clamping
+    # a finger that wear has handed back to the bearing long after the smooth one has let it
+    # go (with a band 3x wider, 40 ms later and 1.5x the logger noise in cannon pressure)
+    band = topfuel.LATCH_BAND_RAD
     for k in range(len(steps) - 1):
         ta, tb = steps[k], steps[k + 1]
         flags = (fire <= ta + 1e-12).astype(float)

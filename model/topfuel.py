@@ -73,6 +73,9 @@ class TopFuel:
 # the same switched run. Equal to the default finger width, where the smooth release, centred
 # on the switched one, starts at the hit too.
 START_MARGIN_RAD = 4e-4
+# the switched latch re-catches a finger that wear hands back to the bearing once its margin
+# is this far below zero: the default smooth release's half-width (model.layout.Sharpness)
+LATCH_BAND_RAD = 1.2e-4
 
 
 def start_position_m(fp: dict, prm: dict):
