@@ -44,6 +44,30 @@ def test_six_reference_runs_with_different_setups_and_tracks():
     assert len({json.dumps(r.track, sort_keys=True) for r in runs}) >= 5
 
 
+def test_the_hit_is_found_within_3_ms_from_the_engine_surge():
+    """The hit from the engine's surge off the launch rpm is within 3 ms of the truth on every
+    bundled run (the fit's time base: a few ms off shifts every fitted timer by as much);
+    control: the driveshaft alone (half a 10 ms sample, and it rings at the hit) misses 3 ms
+    on some of them."""
+    import numpy as np
+
+    from tuner.runs import align
+
+    err_surge, err_shaft = [], []
+    for path in RUN_FILES:
+        run = load_run(path)
+        true_s = TRUTH["runs"][path.stem]["hit_logger_time_s"]
+        assert run.provenance["hit_from"].startswith("engine surge")
+        err_surge.append(abs(run.provenance["hit_logger_time_s"] - true_s))
+        raw = load_run(path)  # the same log; the driveshaft's own estimate, in logger time
+        t = raw.data["time_s"].to_numpy() + raw.provenance["hit_logger_time_s"]
+        shaft = align.hit_from_driveshaft(t, raw.data["driveshaft_speed_rad_s"].to_numpy())[0]
+        err_shaft.append(abs(shaft - true_s))
+    assert max(err_surge) < 0.003, err_surge
+    assert 0.003 < max(err_shaft) < 0.010, err_shaft  # the control: within a sample, no better
+    assert np.mean(err_surge) < 0.5 * np.mean(err_shaft)
+
+
 @pytest.mark.parametrize("path", RUN_FILES, ids=lambda p: p.stem)
 def test_reference_run_loads_as_generated(path):
     run = load_run(path)

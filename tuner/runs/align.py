@@ -53,6 +53,42 @@ def hit_from_driveshaft(t_s: np.ndarray, ds_rad_s: np.ndarray) -> tuple[float | 
     return float(hit), "first driveshaft motion"
 
 
+SURGE_SEARCH_S = 0.03    # the engine surge is looked for this far around the driveshaft's hit
+SURGE_RAD_S = 30.0       # a rise above the launch rpm that is surely the surge (286 rpm) [ours]
+
+
+def hit_from_engine_surge(t_s: np.ndarray, engine_rad_s: np.ndarray, coarse_s: float
+                          ) -> float | None:
+    """Logger time of the hit from the engine's surge off the launch rpm (the throttle opens
+    at the hit and the engine gains some 150 rad/s in the first 10 ms, against a logger noise
+    of a few rad/s), near the driveshaft's estimate ``coarse_s``: the parabola through the
+    first three samples of the surge, followed back to the resting speed (at most one sample
+    back). Sub-millisecond where the driveshaft, which rings at the hit and is sampled every
+    10 ms, is only good to half a sample. None when no clear surge is there."""
+    ok = np.isfinite(engine_rad_s)
+    t, v = t_s[ok], engine_rad_s[ok]
+    pre = v[(t < coarse_s - SURGE_SEARCH_S) & (t >= coarse_s - SURGE_SEARCH_S - REST_S)]
+    if len(pre) < 5:
+        return None
+    rest = float(np.median(pre))
+    lim = rest + max(4.0 * float(np.std(pre)), SURGE_RAD_S)
+    near = np.flatnonzero((t >= coarse_s - SURGE_SEARCH_S) & (t <= coarse_s + SURGE_SEARCH_S)
+                          & (v > lim))
+    if not len(near):
+        return None
+    j = int(near[0])
+    if j < 1 or j + 2 >= len(v) or not (v[j + 2] > v[j + 1] > v[j]):
+        return None
+    # samples at or below the limit before j are the rest; j is the first of the surge
+    c = np.polyfit(t[j:j + 3] - t[j], v[j:j + 3], 2)
+    roots = np.roots(c - np.array([0.0, 0.0, rest]))
+    roots = roots[np.isreal(roots)].real
+    back = roots[(roots <= 0.0) & (roots >= t[j - 1] - t[j])]
+    if not len(back):
+        return float(t[j - 1])  # the surge began right after the last resting sample
+    return float(t[j] + back.max())
+
+
 def lift_from_throttle(t_s: np.ndarray, throttle: np.ndarray) -> float | None:
     """Time (after the hit) of the last wide-open sample before the throttle closes."""
     ok = np.isfinite(throttle) & (t_s > 0.0)

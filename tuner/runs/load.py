@@ -124,6 +124,10 @@ def _hit(src: str, t: np.ndarray, data: dict, side: Sidecar, ds_column: str
         raise RunFileError(src, f"no driveshaft motion above {align.MOTION_RAD_S:g} rad/s: "
                            "cannot find the hit (give hit_s in the sidecar)",
                            channel=ds_column)
+    if how == "first driveshaft motion" and "engine_speed_rad_s" in data:
+        e = align.hit_from_engine_surge(t, data["engine_speed_rad_s"], h)
+        if e is not None:
+            return e, f"engine surge ({1e3 * (e - h):+.1f} ms from the first driveshaft motion)"
     return h, how
 
 
