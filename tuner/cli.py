@@ -6,7 +6,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+
+
+def _interrupted_while_loading(signum, frame) -> None:  # noqa: ANN001
+    """Ctrl-C before the command runs (numpy, CasADi and optuna load for a second or two, and
+    a library can swallow a KeyboardInterrupt raised inside its import): nothing to keep."""
+    os.write(2, b"tuner: interrupted\n")
+    os._exit(130)
+
+
+# only in the tuner process itself (not in a notebook or a test that imports this module)
+if os.path.basename(sys.argv[0]) in ("tuner", "cli.py") and \
+        signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+    signal.signal(signal.SIGINT, _interrupted_while_loading)  # main() installs the real one
 
 # One BLAS thread unless the user says otherwise, set before numpy and CasADi load theirs:
 # the fits are CVODES and small dense blocks, faster on one thread (ref01: 85.8 s against

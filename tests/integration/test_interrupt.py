@@ -172,3 +172,35 @@ def test_sigint_stops_a_batch_and_its_cluster(tmp_path):
     time.sleep(0.5)
     assert not marked(mark), "a worker process of the batch is still running"
     print(f"\nbatch stopped in {took_s:.2f} s")
+
+
+def test_sigint_while_the_workers_compile_stops_the_sweep(tmp_path):
+    """A Ctrl-C in the first seconds, while each worker compiles its model (CasADi's compiler
+    runs ``system()``, which ignores SIGINT in the process that calls it): this process never
+    compiles, passes the signal on and kills a worker that does not stop, compiler and all."""
+    study = tmp_path / "ctrl_c.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    err_file = tmp_path / "stderr.txt"
+    with err_file.open("w") as err_fh:
+        proc = subprocess.Popen([sys.executable, "-m", "tuner.cli", "sweep", str(study),
+                                 "--workers", "2", "--output", str(out)], cwd=ROOT,
+                                stdout=subprocess.DEVNULL, stderr=err_fh, text=True)
+        t0 = time.monotonic()
+        while not (out / "journal.log.workers").is_dir() or not any(
+                (out / "journal.log.workers").iterdir()):  # the workers have started
+            assert proc.poll() is None and time.monotonic() - t0 < 60, err_file.read_text()
+            time.sleep(0.02)
+        t_sig = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+        took_s = time.monotonic() - t_sig
+    err = err_file.read_text()
+    assert proc.returncode == 130, err
+    assert took_s < 2.0, f"{took_s:.2f} s to stop"
+    line = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("trials")]
+    assert len(line) == 1 and line[0].startswith("tuner sweep: interrupted"), err
+    trials = trials_of(out / "journal.log")
+    assert not [t.number for t in trials if t.state == TrialState.RUNNING]
+    assert not [t.number for t in trials if t.state == TrialState.COMPLETE], \
+        "a trial completed although the workers were still compiling"

@@ -153,7 +153,7 @@ def baseline_run(ctx: Context) -> dict[str, Any]:
     values, metrics, margins and plausibility flags (a gain is quoted against it)."""
     try:
         if ctx.evaluate is None:
-            sim = simulate(ctx.space.base, jit=True)  # the workers' compiled runner
+            sim = simulate(ctx.space.base)  # interpreted: this process never compiles
             metrics = sim.metrics(shake="shake_margin_min" in ctx.study.limits)
             lines = flags(sim, ctx.space.base)
         else:

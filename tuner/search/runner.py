@@ -208,6 +208,10 @@ def run_worker(ctx: Context, worker: int, n_trials: int, progress: Progress | No
 
 def _child(study_path: str, options: Options, worker: int, n_trials: int) -> None:
     interrupt.install()  # a spawned child; a forked one has it already
+    # a process group of its own: the parent passes a Ctrl-C on, and a SIGKILL to the group
+    # takes the compiler this worker may be running too (``_stopped``)
+    with contextlib.suppress(OSError):
+        os.setpgid(0, 0)
     try:
         ctx = prepare(study_path, options)
         run_worker(ctx, worker, n_trials)
@@ -223,8 +227,8 @@ def shares(remaining: int, workers: int) -> list[int]:
 
 
 def run(ctx: Context) -> RunResult:
-    """Run the remaining trials of the study: worker 0 in this process, the rest as child
-    processes. A dead child is reported; its completed trials are kept."""
+    """Run the remaining trials of the study in child worker processes (a custom evaluation,
+    for tests, in this one). A dead child is reported; its completed trials are kept."""
     t0 = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     st = open_study(ctx)
@@ -240,15 +244,18 @@ def run(ctx: Context) -> RunResult:
     n_workers = max(1, min(ctx.n_workers, remaining)) if remaining else 1
     share = shares(remaining, n_workers)
     procs: list[mp.process.BaseProcess] = []
-    if n_workers > 1:
-        if ctx.evaluate is not None:
-            raise UserError("a custom evaluation runs in one process only (workers = 1)")
+    # every worker is a child process and this one only watches: CasADi compiles the model
+    # with ``system()``, which ignores SIGINT in the calling process (the signal is lost), so
+    # a process that compiles cannot be stopped by Ctrl-C; this one never compiles, passes a
+    # Ctrl-C on, and kills a worker that does not stop (``_stopped``)
+    in_process = ctx.evaluate is not None
+    if in_process and n_workers > 1:
+        raise UserError("a custom evaluation runs in one process only (workers = 1)")
+    if not in_process and remaining:
         method = "spawn" if is_url(ctx.options.storage) else "fork"
         mpc = mp.get_context(method if method in mp.get_all_start_methods() else "spawn")
-        if mpc.get_start_method() == "fork":
-            _compile_model(ctx)
         opts = replace(ctx.options, output=ctx.output, progress=False, study_name=ctx.name)
-        for k in range(1, n_workers):
+        for k in range(n_workers):
             p = mpc.Process(target=_child, args=(str(ctx.study.path), opts, k, share[k]),
                             name=f"sweep-worker-{k}", daemon=False)
             p.start()
@@ -257,7 +264,8 @@ def run(ctx: Context) -> RunResult:
     bar = Progress(st, before, remaining) if ctx.options.progress and remaining else None
     try:
         try:
-            run_worker(ctx, 0, share[0], progress=bar)
+            if in_process:
+                run_worker(ctx, 0, share[0], progress=bar)
         finally:
             _wait(procs, bar)  # the other workers finish their shares (Ctrl-C: Interrupted)
     except KeyboardInterrupt:
@@ -265,24 +273,13 @@ def run(ctx: Context) -> RunResult:
     finally:
         if bar is not None:
             bar.close()
-    for k, p in enumerate(procs, start=1):
+    for k, p in enumerate(procs):
         if p.exitcode:
             how = (f"signal {-p.exitcode}" if p.exitcode < 0 else f"exit code {p.exitcode}")
             errors.append(f"worker {k} stopped with {how}; its completed trials are "
                           "kept, rerun to resume")
     st = open_study(ctx)
     return RunResult(time.perf_counter() - t0, count(st) - before, recovered, errors)
-
-
-def _compile_model(ctx: Context) -> None:
-    """Compile the model (JIT) once before forking, so that forked workers inherit it: they
-    start at once, and never sit in CasADi's compiler, which runs ``system()``: a process
-    ignores SIGINT there (the signal is lost), so a Ctrl-C would not reach a worker that is
-    compiling (this process still compiles; a Ctrl-C in those seconds is lost)."""
-    from model import ModelInputError, SimulationError, simulate
-
-    with contextlib.suppress(SimulationError, ModelInputError), interrupt.interruptible():
-        simulate(ctx.space.base, jit=True)
 
 
 def _wait(procs: list[mp.process.BaseProcess], bar: Progress | None) -> None:
@@ -312,6 +309,8 @@ def _stopped(ctx: Context, procs: list[mp.process.BaseProcess], journal: Path | 
         p.join(max(0.0, deadline - time.monotonic()))
     for p in procs:
         if p.is_alive():
+            with contextlib.suppress(OSError):  # the worker's group: its compiler as well
+                os.killpg(p.pid, signal.SIGKILL)
             p.kill()
             p.join()
     st = open_study(ctx)
