@@ -20,7 +20,8 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
-from ..output import atomic_write, dumps
+from ..output import atomic_write, dumps, write_table
+from ..units import column_unit
 
 TABLE = "results.parquet"
 KEY_COLUMNS = ["id", "mode", "runs", "status", "reason", "cost", "method", "wall_s", "worker",
@@ -125,8 +126,22 @@ class Store:
         old = old[old["id"] != fid]
         new = pd.DataFrame([row])
         t = new if old.empty else pd.concat([old, new], ignore_index=True)
-        atomic_write(self.root / TABLE, lambda p: t.to_parquet(p, index=False))
+        write_table(t, self.root / TABLE, units=table_units(t.columns))  # unit metadata
         return row
+
+
+def table_units(columns) -> dict[str, str]:
+    """Each results column's unit (Parquet field metadata): from its name's suffix, misfits
+    in sigmas, parameters by their own names (``param__setup.timers.fire_s[1]``: s)."""
+    out = {}
+    for c in map(str, columns):
+        if "rms_sigma__" in c:
+            out[c] = "sigma"
+        elif c.startswith(("param__", "stderr__")):
+            out[c] = column_unit(c.split("__", 1)[1].split("[", 1)[0])
+        else:
+            out[c] = column_unit(c)
+    return out
 
 
 def _changes(old: dict[str, str], new: dict[str, str]) -> list[str]:

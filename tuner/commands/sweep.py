@@ -92,7 +92,7 @@ def report_text(summary: dict, units: Units = "race") -> str:
              f"{air_summary(c['air'], units)}; objective {summary['objective']}"
              + (f" to {summary['target_s']:g} s" if summary["target_s"] is not None else "")
              + (f" and {summary['second_objective']}" if summary["second_objective"] else ""),
-             "", "top setups (m: margin to each limit, positive inside):", table(summary)]
+             "", "top setups (m: margin to each limit, positive inside):", table(summary, units)]
     if summary.get("importances"):
         imp = ", ".join(f"{k} {v:.2f}" for k, v in summary["importances"].items())
         lines += ["", f"parameter importances (PED-ANOVA): {imp}"]

@@ -291,30 +291,41 @@ def write_outputs(ctx: Context, st: optuna.Study, summary: dict[str, Any]) -> di
     return files
 
 
-def table(summary: dict[str, Any]) -> str:
-    """The top setups as a fixed-width text table."""
+# a margin's column in the top table: (label, factor) in race units and in SI; a margin is a
+# difference, so a temperature margin in degF is 1.8 x the one in K (no offset)
+_MARGIN_COLUMNS = {
+    "race": {"peak_tyre_slip_max": ("slip %", 100.0), "shake_margin_min": ("shake", 1.0),
+             "peak_clutch_temp_K_max": ("temp F", 1.8),
+             "wear_mm_max": ("wear thou", 1.0 / 0.0254),
+             "engine_rpm_min": ("bog rpm", 1.0), "engine_rpm_max": ("rev rpm", 1.0)},
+    "si": {"peak_tyre_slip_max": ("slip", 1.0), "shake_margin_min": ("shake", 1.0),
+           "peak_clutch_temp_K_max": ("temp K", 1.0), "wear_mm_max": ("wear mm", 1.0),
+           "engine_rpm_min": ("bog rpm", 1.0), "engine_rpm_max": ("rev rpm", 1.0)},
+}
+
+
+def table(summary: dict[str, Any], units: str = "race") -> str:
+    """The top setups as a fixed-width text table (margins in race units, or SI)."""
     top = summary["top"]
     if not top:
         return "no setup stayed inside every limit"
     inc_keys = [k for k in INCREMENTS if k in top[0]["increments_s"]]
     margin_keys = list(top[0]["margins"])
     param_keys = list(top[0]["params"])
-    short = {"peak_tyre_slip_max": "slip", "shake_margin_min": "shake",
-             "peak_clutch_temp_K_max": "temp K", "wear_mm_max": "wear mm",
-             "engine_rpm_min": "bog rpm", "engine_rpm_max": "rev rpm"}
+    cols = _MARGIN_COLUMNS["si" if units == "si" else "race"]
     second = summary.get("second_objective")
     head = (["#", "trial"] + [k[3:-2] for k in inc_keys] + ([second] if second else [])
             + [p.replace("_added_mass_g", " g")
             .replace("_fire_ms", " ms").replace("_gap_ms", " gap").replace(
             "_catalogue_index", " idx") for p in param_keys]
-            + [f"m:{short.get(k, k)}" for k in margin_keys])
+            + [f"m:{cols.get(k, (k, 1.0))[0]}" for k in margin_keys])
     rows = []
     for e in top:
         row = [str(e["rank"]), str(e["trial"])]
         row += [f"{e['increments_s'][k]:.3f}" for k in inc_keys]
         row += [_num(e["values"][1])] if second else []
         row += [_num(e["params"][p]) for p in param_keys]
-        row += [_num(e["margins"][k]) for k in margin_keys]
+        row += [_num(e["margins"][k] * cols.get(k, (k, 1.0))[1]) for k in margin_keys]
         rows.append(row)
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths, strict=True))]

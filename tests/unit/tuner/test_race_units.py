@@ -179,3 +179,20 @@ def test_sweep_and_fit_summaries_show_the_weather_with_density_altitude():
     assert "air 72.0 degF, 30.21 inHg, 67 % RH" in text and "DA 743 ft" in text
     assert "RH" in text and "60 rpm" in text.replace("        ", " ") and "2.00 sigma" in text
     assert "6.283 rad/s" in summary_text(res, "si").replace("     ", " ")
+
+
+def test_sweep_top_table_margins_in_race_units_and_si():
+    """The top-setups table gives a margin to the tyre-slip limit in %, to the clutch
+    temperature in degF (a difference: 1.8 x K) and to wear in thousandths; SI on request."""
+    from tuner.search.report import table
+
+    entry = {"rank": 1, "trial": 7, "increments_s": {"et_60ft_s": 0.85}, "values": [3.8],
+             "params": {"primary_added_mass_g": 15.5},
+             "margins": {"peak_tyre_slip_max": 0.012, "peak_clutch_temp_K_max": 50.0,
+                         "wear_mm_max": 0.254}}
+    race = table({"top": [entry]}).splitlines()
+    si = table({"top": [entry]}, "si").splitlines()
+    assert "m:slip %" in race[0] and "m:temp F" in race[0] and "m:wear thou" in race[0]
+    assert race[1].split()[-3:] == ["1.20", "90", "10"], race
+    assert "m:temp K" in si[0] and "m:wear mm" in si[0]
+    assert si[1].split()[-3:] == ["0.0120", "50", "0.2540"], si
