@@ -238,7 +238,7 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
     sol = solve.solve(prob, hessian=hessian, homotopy=homotopy, max_iter=max_iter, log=log,
                       w0=warm_start(prob, z_stage), wall_s=budget)
     J, pol = None, None
-    departs = refined = False
+    departs = False
     if polish and sol.success:
         # the collocation solved the model at the widths its mesh resolves: from its optimum,
         # Levenberg-Marquardt on the simulated model at the default widths (the model that
@@ -252,8 +252,9 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
         departs = pol.departs(sol.cost_collocation)
         if not departs and (pol.converged or pol.improved):
             sol.w, sol.polish, J, sol.sharp = pol.w, pol, pol.J, target
-            refined = pol.converged
-    if shooting and (not sol.success or departs or (polish and not refined)):
+    # (a refinement that stalls short of its convergence test keeps what it gained: the
+    # collocation converged, and single shooting from elsewhere would only repeat it)
+    if shooting and (not sol.success or departs):
         sh = _shooting_fallback(prob, sol, max_iter, log)
         if sh.converged or not departs:
             sol.fallback = sh
