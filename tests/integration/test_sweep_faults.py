@@ -4,6 +4,7 @@ lost, none is duplicated, the killed trial is marked failed and the cap still ho
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -99,7 +100,7 @@ def test_sigkill_one_of_two_workers_then_resume(tmp_path):
     os.kill(child, signal.SIGKILL)
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 1, err
-    assert "worker 1 stopped with signal 9" in err, err
+    assert re.search(r"worker [01] stopped with signal 9", err), err  # both are children
     before = snapshot(journal)
     assert len(before) < TOTAL
 

@@ -78,7 +78,9 @@ def _client(workers: int | None, scheduler: str | None):
     # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, silence_logs=logging.ERROR,
+                      # ":0", a free port: None still binds :8787 and warns when another
+                      # cluster has it (dask/distributed#8136, #7207)
+                      dashboard_address=":0", silence_logs=logging.ERROR,
                       env=env) as cluster, \
             Client(cluster) as client:
         yield client

@@ -11,11 +11,15 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..search import Options, prepare, run
-from ..search.conditions import baseline, objective_metric
-from ..search.identity import fingerprint
-from ..search.report import INCREMENTS, SPEEDS, baseline_lines, summarize, write_outputs
-from ..search.runner import Context, open_study
-from ..search.space import Space
+from ..search.report import (
+    INCREMENTS,
+    SPEEDS,
+    baseline_lines,
+    margin_text,
+    summarize,
+    write_outputs,
+)
+from ..search.runner import open_study
 from ..search.storage import journal_path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -74,12 +78,8 @@ def main(args: argparse.Namespace) -> int:
         journal.unlink()
     if not args.no_fit:
         car = fitted_car(ctx.output)
-        if car is not None:  # the same study on the fitted car
-            study = dataclasses.replace(ctx.study, car=str(car))
-            base = baseline(study)
-            ctx = Context(study, ctx.options, ctx.output, Space(study, base),
-                          objective_metric(study, base), None, study_name=ctx.name,
-                          identity=fingerprint(study, base))
+        if car is not None:  # the same study on the fitted car (in every worker process)
+            ctx = prepare(DEMO_STUDY, dataclasses.replace(options, car=str(car)))
             print(f"demo: sweeping on the fitted car {car}")
     print(f"demo: {ctx.study.description}")
     result = run(ctx)
@@ -107,8 +107,7 @@ def main(args: argparse.Namespace) -> int:
             unit = "s" if k.startswith("et_") else "mph"
             label = (k[3:-2] if unit == "s" else k[4:]) + f" ({unit})"
             print(f"  {label:14s}{base[k]:8.3f}  {best['metrics'][k]:8.3f}")
-    print("\nmargins to the limits (positive inside): " + ", ".join(
-        f"{k} {v:.4g}" for k, v in best["margins"].items()))
+    print("\nmargins to the limits (positive inside): " + margin_text(best["margins"]))
     for line in baseline_lines(summary):
         print(line)
     print(f"\nrecommended setup: {files['best_setup']}")

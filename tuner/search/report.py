@@ -304,6 +304,13 @@ _MARGIN_COLUMNS = {
 }
 
 
+def margin_text(margins: dict[str, float], units: str = "race") -> str:
+    """``slip % 1.0, temp F 496, ...``: the margins to the limits for a person."""
+    cols = _MARGIN_COLUMNS["si" if units == "si" else "race"]
+    return ", ".join(f"{cols.get(k, (k, 1.0))[0]} {v * cols.get(k, (k, 1.0))[1]:.4g}"
+                     for k, v in margins.items())
+
+
 def table(summary: dict[str, Any], units: str = "race") -> str:
     """The top setups as a fixed-width text table (margins in race units, or SI)."""
     top = summary["top"]

@@ -4,6 +4,7 @@ worker processes (each builds its model once), cap the total across all workers.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import multiprocessing as mp
 import os
@@ -45,6 +46,7 @@ class Options:
     fsync: bool = False  # journal: fsync after every append (survives a machine crash)
     fresh: bool = False  # a changed study or car: start a new version beside the old ones
     study_name: str | None = None  # the version to run as resolved (child processes, demo)
+    car: str | None = None  # a car file in place of the study's (the demo's fitted car)
 
 
 @dataclass
@@ -91,6 +93,8 @@ def prepare(study_path: str | Path, options: Options = Options(),
             evaluate: Evaluate | None = None) -> Context:
     """Read and check the study file; resolve the output folder."""
     study = load_study(study_path)
+    if options.car is not None:  # every worker process gets the same car
+        study = dataclasses.replace(study, car=options.car)
     if options.trials is not None and options.trials < 1:
         raise UserError("--trials must be at least 1")
     if options.workers is not None and options.workers < 1:
