@@ -73,7 +73,7 @@ def smoke_diagnosis(prob: problem.Problem) -> list[str]:
 
 
 SHOOTING_MAX_ITER = 60
-WINDOW_STAGE_MAX_ITER = 40  # IPOPT iterations of a growing-window stage (a warm start only)
+WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
 
 

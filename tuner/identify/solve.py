@@ -22,7 +22,7 @@ HOPELESS_COST = 20.0  # cost per observation after Gauss-Newton beyond which pol
 # machine, a slow one or a loaded one (a batch worker beside another): a wall-time budget
 # made the growing-window stages stop at different points under load and the fit end in
 # another basin. The wall caps are only a safety net against a pathological stage.
-COLLOCATION_MAX_ITER = 60  # IPOPT iterations of all stages of one solve() together
+COLLOCATION_MAX_ITER = 25  # IPOPT iterations of all stages of one solve() together
 STAGE_WALL_S = 300.0  # safety net: IPOPT wall-time cap per stage
 COLLOCATION_WALL_S = 900.0  # safety net: all stages together; then single shooting (fit.py)
 
