@@ -113,29 +113,35 @@ def warm_start(prob: problem.Problem, z: np.ndarray | None) -> np.ndarray | None
 
 def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int,
                        log: Callable[[str], None] | None):
-    """Single shooting from the prior and from the collocation's last point; the better
-    converged result wins (the start with the lower cost is not always the better basin)."""
+    """Single shooting from the collocation's last point, then, only if that does not
+    converge, from the prior (the better converged result wins). The collocation's point
+    first: on the campaign of unseen runs, LM from the prior ended in a worse basin on 5 of
+    10 runs, and from far off it spends its whole budget (a smooth-model run: 124 s to cost
+    5156 from the prior, 12 s to 1549 from the collocation's point)."""
     sharp = problem.sharpness_vector(model.Sharpness())
-    starts = [np.zeros(prob.n_z)]
+    starts = []
     z_c = sol.w[: prob.n_z]
     if np.all(np.isfinite(z_c)) and np.any(z_c != 0.0):
         starts.append(np.clip(z_c, [f.lo for f in prob.free], [f.hi for f in prob.free]))
+    starts.append(np.zeros(prob.n_z))
     best = None
-    for k, z in enumerate(starts):  # both starts: the nearer one can lead to a worse basin
+    for z in starts:
+        if best is not None and best.converged:
+            break
         r = polish_mod.simulate(prob, z, sharp)
         c0 = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
         if not np.isfinite(c0):
             continue
         if log:
             log(f"  collocation failed: single shooting from the "
-                f"{'collocation point' if k == 1 else 'prior'} (cost {c0:.6g})")
+                f"{'prior' if not np.any(z) else 'collocation point'} (cost {c0:.6g})")
         sh = shooting_mod.shoot(prob, z, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
         if log:
             log(sh.line())
         if best is None or (sh.converged, -sh.cost) > (best.converged, -best.cost):
             best = sh
     if best is None:  # neither start simulates: shoot from the prior and report its failure
-        best = shooting_mod.shoot(prob, starts[0], sharp,
+        best = shooting_mod.shoot(prob, np.zeros(prob.n_z), sharp,
                                   max_iter=min(max_iter, SHOOTING_MAX_ITER))
     return best
 
