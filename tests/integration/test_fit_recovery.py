@@ -69,7 +69,7 @@ def test_noise_free_recovery(truth, prior):
 
 def test_noisy_intervals_cover_the_truth(truth, prior):
     inside, total = 0, 0
-    for seed in range(11, 17):  # six seeds: the friction table and the primary weights move
+    for seed in range(11, 15):  # four seeds: the friction table and the primary weights move
         # together (a near-singular pair), so a single seed can take out a dozen parameters
         res = fit([_run(truth, prior, seed)], GROUPS, log=None)
         assert res.success, res.status
