@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from . import cannon, chassis, clutch, engine, fingers, shafts, tyre
-from .layout import Layout
+from .layout import Layout, Sharpness
 from .smoothing import Exact, Smooth
 
 # state name -> typical magnitude (the integrators work on x / scale, so that one tolerance
@@ -75,7 +75,7 @@ class TopFuel:
 START_MARGIN_RAD = 4e-4
 # the switched latch re-catches a finger that wear hands back to the bearing once its margin
 # is this far below zero: the default smooth release's half-width (model.layout.Sharpness)
-LATCH_BAND_RAD = 1.2e-4
+LATCH_BAND_RAD = Sharpness().finger_width_rad
 
 
 def start_position_m(fp: dict, prm: dict):

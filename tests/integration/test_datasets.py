@@ -59,9 +59,9 @@ def test_the_hit_is_found_within_3_ms_from_the_engine_surge():
         true_s = TRUTH["runs"][path.stem]["hit_logger_time_s"]
         assert run.provenance["hit_from"].startswith("engine surge")
         err_surge.append(abs(run.provenance["hit_logger_time_s"] - true_s))
-        raw = load_run(path)  # the same log; the driveshaft's own estimate, in logger time
-        t = raw.data["time_s"].to_numpy() + raw.provenance["hit_logger_time_s"]
-        shaft = align.hit_from_driveshaft(t, raw.data["driveshaft_speed_rad_s"].to_numpy())[0]
+        # the driveshaft's own estimate on the same samples, in logger time
+        t = run.data["time_s"].to_numpy() + run.provenance["hit_logger_time_s"]
+        shaft = align.hit_from_driveshaft(t, run.data["driveshaft_speed_rad_s"].to_numpy())[0]
         err_shaft.append(abs(shaft - true_s))
     assert max(err_surge) < 0.003, err_surge
     assert 0.003 < max(err_shaft) < 0.010, err_shaft  # the control: within a sample, no better
