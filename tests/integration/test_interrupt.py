@@ -20,7 +20,7 @@ from tuner.search.objective import INTERRUPTED, PENALTY_S
 
 ROOT = Path(__file__).resolve().parents[2]
 REF01 = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
-TOTAL = 10
+TOTAL = 40  # enough that both workers are still busy when the signal comes
 STUDY = f"""
 [study]
 name = "ctrl_c"
@@ -84,12 +84,12 @@ def test_sigint_stops_a_two_worker_sweep_and_a_rerun_completes_it(tmp_path):
     out = tmp_path / "out"
     journal = out / "journal.log"
     proc = tuner("sweep", str(study), "--json", "--workers", "2", "--output", str(out))
-    parent = f":{proc.pid}"
 
-    def workers_busy() -> list[optuna.trial.FrozenTrial]:
+    def workers_busy() -> bool:
+        """Both workers have compiled their model and finished a trial (a worker still in its
+        compiler ignores SIGINT and is SIGKILLed: its trial is 'died', not 'interrupted')."""
         done = [t for t in trials_of(journal) if t.state == TrialState.COMPLETE]
-        by_child = [t for t in done if not t.user_attrs.get("worker", "").endswith(parent)]
-        return done if len(done) >= 3 and by_child else []
+        return len(done) >= 3 and len({t.user_attrs.get("worker") for t in done}) >= 2
 
     t0 = time.monotonic()
     while not workers_busy():  # both workers compiled their model and run trials
