@@ -69,8 +69,10 @@ def draw_truth(rng: np.random.Generator, base_car: dict, base_setup: dict) -> tu
     car["cannon"]["sensor_lag_s"] = round(float(np.exp(rng.uniform(np.log(0.01),
                                                                   np.log(0.04)))), 4)
     mult = car["engine"]["multiplier"]
-    # nodes between the fit's (every 0.5 s): a shape the fit's table can only approximate
-    t_true = [0.0, *np.round(np.arange(0.25, 4.8, 0.5), 2).tolist(), 10.0]
+    # the tune's own nodes, 0.3-0.6 s apart at random times (on no grid a fit's table
+    # uses): a shape the fit's table can only approximate
+    gaps = rng.uniform(0.3, 0.6, 16)
+    t_true = [0.0, *np.round(np.cumsum(gaps)[np.cumsum(gaps) < 4.8], 3).tolist(), 10.0]
     base = np.interp(t_true, mult["time_s"], mult["factor"])
     wobble = np.exp(np.cumsum(rng.normal(0.0, 0.012, len(t_true))))
     wobble *= float(np.exp(rng.normal(0.0, 0.03))) / wobble[0]
@@ -129,7 +131,9 @@ def make_campaign(n: int, out: Path, seed: int = 2026, max_slip: float = 0.3
         track = draw_track(rng)
         ps = model.ParameterSet.from_docs(car, setup, track)
         try:
-            sim = model.simulate(ps, "switched", t_end_s=ref.SIM_S)
+            # at 1 kHz: the logger samples the signal, not a 100 Hz interpolation of it
+            # (which misses the accelerometer's sharp events by up to the noise itself)
+            sim = model.simulate(ps, "switched", t_end_s=ref.SIM_S, rate_hz=1000.0)
         except model.SimulationError:
             continue
         d = sim.data

@@ -17,6 +17,20 @@ def hit_from_marker(t_s: np.ndarray, marker: np.ndarray) -> float | None:
     return float(t_s[on[0]]) if len(on) else None
 
 
+def _sure_motion(v: np.ndarray) -> int | None:
+    above = v > MOTION_RAD_S
+    run3 = above[:-2] & above[1:-1] & above[2:]
+    return int(np.argmax(run3)) if run3.any() else None
+
+
+def sure_motion_s(t_s: np.ndarray, ds_rad_s: np.ndarray) -> float | None:
+    """Logger time of sure driveshaft motion (three samples in a row above MOTION_RAD_S):
+    the hit is before it."""
+    ok = np.isfinite(ds_rad_s)
+    k = _sure_motion(ds_rad_s[ok])
+    return None if k is None else float(t_s[ok][k])
+
+
 def hit_from_driveshaft(t_s: np.ndarray, ds_rad_s: np.ndarray) -> tuple[float | None, str]:
     """Logger time of the first driveshaft motion. Sure motion is three samples in a row above
     MOTION_RAD_S; looking back from there (at most LOOKBACK_S), the hit is half a sample before
@@ -25,11 +39,9 @@ def hit_from_driveshaft(t_s: np.ndarray, ds_rad_s: np.ndarray) -> tuple[float | 
     it extrapolated back to rest (no further than the last sample at rest)."""
     ok = np.isfinite(ds_rad_s)
     t, v = t_s[ok], ds_rad_s[ok]
-    above = v > MOTION_RAD_S
-    run3 = above[:-2] & above[1:-1] & above[2:]
-    if not run3.any():
+    k = _sure_motion(v)
+    if k is None:
         return None, "no driveshaft motion"
-    k = int(np.argmax(run3))
     if k == 0:
         return float(t[0]), "the log starts after the hit"
     pre = v[(t < t[k] - LOOKBACK_S) & (t >= t[k] - LOOKBACK_S - REST_S)]
@@ -57,14 +69,17 @@ SURGE_SEARCH_S = 0.03    # the engine surge is looked for this far around the dr
 SURGE_RAD_S = 30.0       # a rise above the launch rpm that is surely the surge (286 rpm) [ours]
 
 
-def hit_from_engine_surge(t_s: np.ndarray, engine_rad_s: np.ndarray, coarse_s: float
-                          ) -> float | None:
+def hit_from_engine_surge(t_s: np.ndarray, engine_rad_s: np.ndarray, coarse_s: float,
+                          until_s: float | None = None) -> float | None:
     """Logger time of the hit from the engine's surge off the launch rpm (the throttle opens
     at the hit and the engine gains some 150 rad/s in the first 10 ms, against a logger noise
     of a few rad/s), near the driveshaft's estimate ``coarse_s``: the parabola through the
     first three samples of the surge, followed back to the resting speed (at most one sample
     back). Sub-millisecond where the driveshaft, which rings at the hit and is sampled every
-    10 ms, is only good to half a sample. None when no clear surge is there."""
+    10 ms, is only good to half a sample. The surge is looked for up to ``until_s`` as well
+    (the sure driveshaft motion): two noise samples in a row can fake the driveshaft's first
+    motion tens of ms before the hit (a SYNTHETIC campaign run: 77 ms early). None when no
+    clear surge is there."""
     ok = np.isfinite(engine_rad_s)
     t, v = t_s[ok], engine_rad_s[ok]
     pre = v[(t < coarse_s - SURGE_SEARCH_S) & (t >= coarse_s - SURGE_SEARCH_S - REST_S)]
@@ -72,8 +87,8 @@ def hit_from_engine_surge(t_s: np.ndarray, engine_rad_s: np.ndarray, coarse_s: f
         return None
     rest = float(np.median(pre))
     lim = rest + max(4.0 * float(np.std(pre)), SURGE_RAD_S)
-    near = np.flatnonzero((t >= coarse_s - SURGE_SEARCH_S) & (t <= coarse_s + SURGE_SEARCH_S)
-                          & (v > lim))
+    end = max(coarse_s + SURGE_SEARCH_S, until_s if until_s is not None else -np.inf)
+    near = np.flatnonzero((t >= coarse_s - SURGE_SEARCH_S) & (t <= end) & (v > lim))
     if not len(near):
         return None
     j = int(near[0])

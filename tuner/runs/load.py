@@ -125,7 +125,8 @@ def _hit(src: str, t: np.ndarray, data: dict, side: Sidecar, ds_column: str
                            "cannot find the hit (give hit_s in the sidecar)",
                            channel=ds_column)
     if how == "first driveshaft motion" and "engine_speed_rad_s" in data:
-        e = align.hit_from_engine_surge(t, data["engine_speed_rad_s"], h)
+        e = align.hit_from_engine_surge(t, data["engine_speed_rad_s"], h,
+                                        align.sure_motion_s(t, data["driveshaft_speed_rad_s"]))
         if e is not None:
             return e, f"engine surge ({1e3 * (e - h):+.1f} ms from the first driveshaft motion)"
     return h, how
