@@ -44,7 +44,7 @@ from tuner.runs import load_run  # noqa: E402
 
 RECIPE = "clutch_mu,aero,timers,finger_weights,engine_multiplier,sensor_lag"
 SKIP_S = 0.05
-MULT_STEP_S = 0.25  # the fuel tune every 0.25 s (0.5 s left 1.4-2.5x noise in the accel between nodes)
+MULT_STEP_S = 0.25  # fuel tune nodes (0.5 s left 1.4-2.5x noise in the accel between them)
 _TO_SI = {"rpm": np.pi / 30.0, "mph": 0.44704, "g": 9.80665, "psi": 6894.757293168, "%": 0.01}
 INJECTED = {c[1]: c[5] * _TO_SI[c[2]] for c in ref.COLUMNS}
 
