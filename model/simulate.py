@@ -8,11 +8,8 @@ steps (design.md, "Integration notes": CasADi integrators have no events).
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 import warnings
-from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -20,7 +17,7 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from . import topfuel
+from . import jit_cache, topfuel
 from .errors import SimulationError
 from .layout import Layout, Sharpness, build
 from .params.io import ParameterSet
@@ -53,31 +50,6 @@ STATE_SCALE = np.array(list(topfuel.STATE_SCALES.values()))
 ENERGY_SCALE = 1e6
 
 
-def _jit_opts() -> dict:
-    """CasADi JIT options: a unique source name per compiled function; the scratch folder
-    is removed by ``_in_scratch_folder``, so CasADi need not clean up."""
-    _JIT_COUNT[0] += 1
-    return {"jit": True, "compiler": "shell", "jit_cleanup": False, "jit_temp_suffix": False,
-            "jit_name": f"topfuel_jit_{os.getpid()}_{_JIT_COUNT[0]}",
-            "jit_options": {"flags": ["-O1"], "verbose": False, "cleanup": False}}
-
-
-@contextmanager
-def _in_scratch_folder():
-    """CasADi's JIT writes its C source to the working folder: build in a private temporary
-    one (the compiled library stays loaded after the folder is removed)."""
-    here = os.getcwd()
-    with tempfile.TemporaryDirectory(prefix="topfuel_jit_") as scratch:
-        os.chdir(scratch)
-        try:
-            yield
-        finally:
-            os.chdir(here)
-
-
-_JIT_COUNT = [0]
-
-
 @dataclass(eq=False)
 class _Runner:
     """An integrator over a fixed output grid and the mapped output function (cached)."""
@@ -90,28 +62,67 @@ class _Runner:
 @lru_cache(maxsize=32)
 def _smooth_runner(model: topfuel.TopFuel, np_: int, grid: tuple, rtol: float, atol: float,
                    jit: bool) -> _Runner:
+    dae, yfun = _smooth_functions(model, np_, jit)
+    integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]), _cvodes_opts(rtol, atol))
+    return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid))
+
+
+def _cvodes_opts(rtol: float, atol: float) -> dict:
+    return {"reltol": rtol, "abstol": atol, "max_num_steps": 200000}
+
+
+@lru_cache(maxsize=16)
+def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool
+                      ) -> tuple[ca.Function, ca.Function]:
+    """The DAE (scaled states, energy quadratures) and the output function ``y(x, p, t)``;
+    with ``jit``, compiled (model/jit_cache.py: once per machine), else interpreted. Without
+    a compiler: interpreted, with one warning."""
     xs = ca.SX.sym("xs", model.nx)
     p = ca.SX.sym("p", np_)
     t = ca.SX.sym("t")
     x = xs * STATE_SCALE
-    dae = {"x": xs, "p": p, "t": t, "ode": model.f(x, p, t) / STATE_SCALE,
-           "quad": model.q(x, p, t) / ENERGY_SCALE}
-    opts = {"reltol": rtol, "abstol": atol, "max_num_steps": 200000}
+    none = ca.SX(0, 1)
+    dae = ca.Function("dae", [t, xs, none, p, none],
+                      [model.f(x, p, t) / STATE_SCALE, none, model.q(x, p, t) / ENERGY_SCALE,
+                       none], ca.dyn_in(), ca.dyn_out())
     xo = ca.SX.sym("x", model.nx)
+    yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)])
+    if not jit:
+        return dae, yfun
     try:
-        with _in_scratch_folder() if jit else nullcontext():
-            integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]),
-                                  {**opts, **_jit_opts()} if jit else opts)
-            yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)],
-                               _jit_opts() if jit else {})
-    except RuntimeError as exc:  # no C compiler, or the working folder is not writable
-        if not jit:
-            raise
-        warnings.warn(f"JIT compilation failed, running interpreted: "
-                      f"{str(exc).splitlines()[-1]}", RuntimeWarning, stacklevel=3)
-        integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]), opts)
-        yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)])
-    return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid))
+        dae_c, y_c = jit_cache.load([dae, yfun], lambda: [*_cvodes_functions(dae), yfun],
+                                    tag="cvodes", check=_cvodes_probe)
+    except jit_cache.JitError as exc:
+        warnings.warn(f"JIT compilation failed, running interpreted: {exc}", RuntimeWarning,
+                      stacklevel=5)
+        return dae, yfun
+    return dae_c, y_c
+
+
+def _cvodes_functions(dae: ca.Function) -> list[ca.Function]:
+    """What CVODES builds from ``dae`` (it looks them up by name in a compiled library: the
+    right-hand side, the quadratures, the Jacobian), and ``dae`` itself as calls to them."""
+    probe = ca.integrator("probe", "cvodes", dae, 0.0, [1.0], _cvodes_opts(1e-6, 1e-6))
+    made = [probe.get_function(n) for n in probe.get_function() if n != dae.name()]
+    ins = [ca.MX.sym(dae.name_in(i), dae.sparsity_in(i)) for i in range(dae.n_in())]
+    found: dict[str, ca.MX] = {}
+    for f in made:
+        if f.name_in() == dae.name_in() and set(f.name_out()) & set(dae.name_out()):
+            found.update(zip(f.name_out(), f.call(ins), strict=True))
+    outs = []
+    for i, name in enumerate(dae.name_out()):
+        if name in found and found[name].sparsity() == dae.sparsity_out(i):
+            outs.append(found[name])
+        elif dae.nnz_out(i) == 0:
+            outs.append(ca.MX(dae.sparsity_out(i)))
+        else:  # not covered by what CVODES made: compile the DAE itself too
+            return [dae, *made]
+    return [ca.Function(dae.name(), ins, outs, dae.name_in(), dae.name_out()), *made]
+
+
+def _cvodes_probe(compiled: list[ca.Function]) -> None:
+    """Raises ``RuntimeError`` if CVODES does not find what it needs in the library."""
+    ca.integrator("probe", "cvodes", compiled[0], 0.0, [1.0], _cvodes_opts(1e-6, 1e-6))
 
 
 def _grid(t_end: float, rate_hz: float) -> np.ndarray:
@@ -135,8 +146,9 @@ def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: floa
     """Run the car from the hit to the finish line of the track (a little beyond, so the trap
     speed is defined; at most 12 s), or to ``t_end_s``.
 
-    ``rate_hz`` is the output rate. ``jit`` compiles the equations with the system C compiler
-    once per process (about a second), then runs about twice as fast: worth it for sweeps.
+    ``rate_hz`` is the output rate. ``jit`` runs the equations compiled with the system C
+    compiler, about twice as fast: compiled once per machine (seconds) and cached on disk
+    (``TOPFUEL_JIT_CACHE``, model/jit_cache.py), later loaded in milliseconds.
     Tolerances apply to the scaled states (``STATE_SCALE``)."""
     t0 = time.perf_counter()
     lay, p = build(params, sharpness)
