@@ -1,13 +1,14 @@
 """Compiled CasADi functions cached on disk: C is generated and compiled once per machine, and
 later processes load the library in milliseconds.
 
-An entry is ``<key>.so`` with a sidecar ``<key>.json`` holding the key and the library's
-SHA-256. The key hashes the serialized functions (the expression graphs), the CasADi version,
-the platform, the compiler command and its flags. An entry is loaded only when its sidecar
-vouches for it; a missing, truncated or foreign one, or one that fails to load, is compiled
-again. Compilation happens in a scratch folder inside the cache folder (the compiler's own
-temporary files too), and its results are renamed into place, so two processes compiling the
-same key both end with a valid library and nothing is left in the system's temporary folder.
+An entry is a library ``<key>.<checksum>.so`` and its sidecar ``<key>.json`` holding the key
+and the library's SHA-256. The key hashes the serialized functions (the expression graphs),
+the CasADi version, the platform, the compiler command and its flags. An entry is loaded only
+when its sidecar vouches for it; a missing, truncated or foreign one, or one that fails to
+load, is compiled again. Compilation happens in a scratch folder inside the cache folder (the
+compiler's own temporary files too) and its results are renamed into place, so two processes
+compiling the same key both end with a valid library, and nothing is left in the system's
+temporary folder.
 
 The folder is ``$TOPFUEL_JIT_CACHE`` if set, else ``$XDG_CACHE_HOME/topfuel-tuner/jit``, else
 ``~/.cache/topfuel-tuner/jit``. The compiler is ``$CC`` if set, else ``gcc``.
@@ -74,40 +75,47 @@ def load(functions: Sequence[ca.Function], build: Callable[[], Sequence[ca.Funct
     name. ``check`` may raise ``RuntimeError`` when the loaded functions will not do; an entry
     that fails to load or to pass is compiled again, once. Raises ``JitError``."""
     key = key_of(functions, tag)
+    path: Path | None = None
     error = ""
-    for rebuild in (False, True):
-        path = library(key, build or (lambda: functions), rebuild=rebuild)
+    for _attempt in range(2):
+        path = library(key, build or (lambda: functions), reject=path)
         try:
-            out = [ca.external(f.name(), str(path)) for f in functions]
-            bad = [f.name() for f, e in zip(functions, out, strict=True) if not _same_io(f, e)]
-            if bad:
-                raise RuntimeError(f"{', '.join(bad)}: not the signature asked for")
-            if check is not None:
-                check(out)
-            return out
+            return _loaded(path, functions, check)
         except RuntimeError as exc:
-            error = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            error = (str(exc).strip() or type(exc).__name__).splitlines()[-1]
     raise JitError(f"the compiled library {path} does not load: {error}")
 
 
-def library(key: str, build: Callable[[], Sequence[ca.Function]], *, rebuild: bool = False
-            ) -> Path:
-    """The library of ``key``: the cached one if its sidecar vouches for it (or, with
-    ``rebuild``, never), else ``build()``'s functions compiled into place. One process compiles
-    a key at a time (a file lock); the others wait, then load what it wrote."""
+def library(key: str, build: Callable[[], Sequence[ca.Function]], *,
+            reject: Path | None = None) -> Path:
+    """The library of ``key``: the cached one if its sidecar vouches for it (and it is not
+    ``reject``, one that failed to load), else ``build()``'s functions compiled into place.
+    One process compiles a key at a time (a file lock); the others wait, then load its."""
     folder = cache_dir()
-    if not rebuild and _vouched(folder, key):
-        return folder / f"{key}.so"
+    found = _vouched(folder, key)
+    if found is not None and found != reject:
+        return found
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with _locked(folder / f"{key}.lock"):
-            if not rebuild and _vouched(folder, key):  # compiled meanwhile by another process
-                return folder / f"{key}.so"
+            found = _vouched(folder, key)  # compiled meanwhile by another process?
+            if found is not None and found != reject:
+                return found
             _sweep(folder)
-            _compile(folder, key, build())
+            return _compile(folder, key, build())
     except OSError as exc:
         raise JitError(f"the JIT cache folder {folder} is not usable: {exc}") from None
-    return folder / f"{key}.so"
+
+
+def _loaded(path: Path, functions: Sequence[ca.Function],
+            check: Callable[[list[ca.Function]], object] | None) -> list[ca.Function]:
+    out = [ca.external(f.name(), str(path)) for f in functions]
+    bad = [f.name() for f, e in zip(functions, out, strict=True) if not _same_io(f, e)]
+    if bad:
+        raise RuntimeError(f"{', '.join(bad)}: not the signature asked for")
+    if check is not None:
+        check(out)
+    return out
 
 
 def _same_io(a: ca.Function, b: ca.Function) -> bool:
@@ -116,14 +124,23 @@ def _same_io(a: ca.Function, b: ca.Function) -> bool:
             and all(a.sparsity_out(i) == b.sparsity_out(i) for i in range(a.n_out())))
 
 
-def _vouched(folder: Path, key: str) -> bool:
-    """Whether the entry's sidecar names this key and the checksum of the library's bytes."""
+def _vouched(folder: Path, key: str) -> Path | None:
+    """The library the entry's sidecar names, if the sidecar is of this key and the library's
+    bytes have its checksum. Named by its checksum, so that a library rebuilt in a process
+    never has the path of one that process loaded before (``dlopen`` would return that)."""
     try:
         meta = json.loads((folder / f"{key}.json").read_text())
-        digest = hashlib.sha256((folder / f"{key}.so").read_bytes()).hexdigest()
-    except (OSError, ValueError):
-        return False
-    return isinstance(meta, dict) and meta.get("key") == key and meta.get("sha256") == digest
+        so = folder / _library_name(key, meta["sha256"])
+        digest = hashlib.sha256(so.read_bytes()).hexdigest()
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return so if meta.get("key") == key and meta["sha256"] == digest else None
+
+
+def _library_name(key: str, sha256: str) -> str:
+    if not (isinstance(sha256, str) and sha256.isalnum()):
+        raise ValueError("not a checksum")
+    return f"{key}.{sha256[:16]}.so"
 
 
 @contextlib.contextmanager
@@ -141,9 +158,10 @@ def _sweep(folder: Path) -> None:
                 shutil.rmtree(old, ignore_errors=True)
 
 
-def _compile(folder: Path, key: str, functions: Sequence[ca.Function]) -> None:
+def _compile(folder: Path, key: str, functions: Sequence[ca.Function]) -> Path:
     """Generate C for ``functions``, compile it, rename the library and then its sidecar into
-    place. Raises ``JitError`` (no compiler, or it failed)."""
+    place (other libraries of the key are removed). Raises ``JitError`` (no compiler, or it
+    failed)."""
     scratch = Path(tempfile.mkdtemp(dir=folder, prefix=".build-"))
     try:
         cg = ca.CodeGenerator(f"{_SOURCE}.c", {"with_header": False})
@@ -159,13 +177,19 @@ def _compile(folder: Path, key: str, functions: Sequence[ca.Function]) -> None:
         if done.returncode != 0:
             lines = (done.stderr or done.stdout).strip().splitlines()
             raise JitError(f"{compiler()} failed (exit {done.returncode})"
-                                 + (f": {lines[-1]}" if lines else ""))
+                           + (f": {lines[-1]}" if lines else ""))
         lib = scratch / f"{_SOURCE}.so"
-        meta = {"key": key, "sha256": hashlib.sha256(lib.read_bytes()).hexdigest(),
-                "casadi": ca.CasadiMeta.version(), "compiler": compiler(), "flags": FLAGS,
-                "functions": [f.name() for f in functions]}
+        digest = hashlib.sha256(lib.read_bytes()).hexdigest()
+        meta = {"key": key, "sha256": digest, "casadi": ca.CasadiMeta.version(),
+                "compiler": compiler(), "flags": FLAGS, "functions": [f.name() for f in functions]}
         (scratch / "meta.json").write_text(json.dumps(meta, indent=1))
-        os.replace(lib, folder / f"{key}.so")
+        target = folder / _library_name(key, digest)
+        os.replace(lib, target)
         os.replace(scratch / "meta.json", folder / f"{key}.json")
+        for old in folder.glob(f"{key}.*.so"):
+            if old != target:
+                with contextlib.suppress(OSError):
+                    old.unlink()
+        return target
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

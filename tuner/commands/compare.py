@@ -136,7 +136,7 @@ def _load(items: list[Item], args: argparse.Namespace) -> tuple[list, list[str]]
                              f"{ps.track.get('name', ps.sources['track'])}")
             label = it.label or f"{it.run_name} fitted"
             source = f"{it.car} + {it.setup}"
-        sim = simulate(ps, "smooth", rate_hz=100.0)
+        sim = simulate(ps, "smooth", rate_hz=100.0, jit=True)  # compiled once per machine
         traces.append(from_simulation(label, sim, it.kind, source))
     seen: dict[str, int] = {}
     for tr in traces:  # labels unique, in the order given

@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     ps = load_params(args)
     if args.distance_ft:
         ps = ps.set("track.distance_ft", args.distance_ft)
-    sim = simulate(ps, args.formulation, rate_hz=args.rate_hz)
+    sim = simulate(ps, args.formulation, rate_hz=args.rate_hz, jit=True)  # cached: ms to load
     metrics = sim.metrics()
     warnings = flags(sim, ps)  # smoke, bog, over-rev, early lock-up
     if args.out:
