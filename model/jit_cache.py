@@ -17,11 +17,11 @@ The folder is ``$TOPFUEL_JIT_CACHE`` if set, else ``$XDG_CACHE_HOME/topfuel-tune
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -31,6 +31,11 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import casadi as ca
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock, the renames alone keep entries whole
+    fcntl = None
 
 ENV_VAR = "TOPFUEL_JIT_CACHE"
 FLAGS = ("-O1", "-pipe", "-fPIC", "-shared", "-ffp-contract=off")  # no FMA: as interpreted
@@ -52,6 +57,7 @@ def cache_dir() -> Path:
 
 
 def compiler() -> str:
+    """The compiler command (``$CC`` may hold arguments, such as ``ccache gcc``)."""
     return os.environ.get("CC") or "gcc"
 
 
@@ -146,7 +152,8 @@ def _library_name(key: str, sha256: str) -> str:
 @contextlib.contextmanager
 def _locked(path: Path) -> Iterator[None]:
     with open(path, "a") as fh:  # released when closed, or when the process dies
-        fcntl.flock(fh, fcntl.LOCK_EX)
+        if fcntl is not None:
+            fcntl.flock(fh, fcntl.LOCK_EX)
         yield
 
 
@@ -168,7 +175,7 @@ def _compile(folder: Path, key: str, functions: Sequence[ca.Function]) -> Path:
         for f in functions:
             cg.add(f)
         cg.generate(f"{scratch}{os.sep}")
-        cmd = [compiler(), *FLAGS, f"{_SOURCE}.c", "-o", f"{_SOURCE}.so", "-lm"]
+        cmd = [*shlex.split(compiler()), *FLAGS, f"{_SOURCE}.c", "-o", f"{_SOURCE}.so", "-lm"]
         try:
             done = subprocess.run(cmd, cwd=scratch, capture_output=True, text=True,
                                   env={**os.environ, "TMPDIR": str(scratch)})
