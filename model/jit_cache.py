@@ -23,6 +23,7 @@ import os
 import platform
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -181,6 +182,8 @@ def _compile(folder: Path, key: str, functions: Sequence[ca.Function]) -> Path:
                                   env={**os.environ, "TMPDIR": str(scratch)})
         except OSError as exc:  # not found, not executable
             raise JitError(f"no C compiler ({compiler()}: {exc.strerror})") from None
+        if done.returncode == -signal.SIGINT:  # Ctrl-C reached the compiler: the user's
+            raise KeyboardInterrupt              # interrupt, not a compiler that failed
         if done.returncode != 0:
             lines = (done.stderr or done.stdout).strip().splitlines()
             raise JitError(f"{compiler()} failed (exit {done.returncode})"

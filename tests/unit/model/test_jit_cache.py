@@ -193,6 +193,13 @@ def test_no_compiler_is_one_error(cache, tmp_path, monkeypatch, setting):
     assert not list(cache.glob(".build-*"))
 
 
+def test_compiler_stopped_by_ctrl_c_is_the_interrupt(cache, monkeypatch):
+    monkeypatch.setenv("CC", "sh -c 'kill -INT $$'")
+    with pytest.raises(KeyboardInterrupt):
+        jit_cache.load([toy()])
+    assert not list(cache.glob(".build-*"))
+
+
 def test_folder_not_usable_is_one_error(tmp_path, monkeypatch):
     (tmp_path / "file").write_text("")
     monkeypatch.setenv(jit_cache.ENV_VAR, str(tmp_path / "file" / "jit"))
