@@ -97,7 +97,7 @@ def library(key: str, build: Callable[[], Sequence[ca.Function]], *,
             reject: Path | None = None) -> Path:
     """The library of ``key``: the cached one if its sidecar vouches for it (and it is not
     ``reject``, one that failed to load), else ``build()``'s functions compiled into place.
-    One process compiles a key at a time (a file lock); the others wait, then load its."""
+    One process compiles a key at a time (a file lock); the others wait, then load its work."""
     folder = cache_dir()
     found = _vouched(folder, key)
     if found is not None and found != reject:
