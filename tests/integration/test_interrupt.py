@@ -175,9 +175,10 @@ def test_sigint_stops_a_batch_and_its_cluster(tmp_path):
 
 
 def test_sigint_while_the_workers_compile_stops_the_sweep(tmp_path):
-    """A Ctrl-C in the first seconds, while each worker compiles its model (CasADi's compiler
-    runs ``system()``, which ignores SIGINT in the process that calls it): this process never
-    compiles, passes the signal on and kills a worker that does not stop, compiler and all."""
+    """A Ctrl-C in the first seconds, while each worker compiles its model (an empty compile
+    cache of its own: model/jit_cache.py): this process never compiles, passes the signal on
+    and kills a worker that does not stop, compiler and all."""
+    env = {**os.environ, "TOPFUEL_JIT_CACHE": str(tmp_path / "cold-cache")}
     study = tmp_path / "ctrl_c.toml"
     study.write_text(STUDY)
     out = tmp_path / "out"
@@ -185,7 +186,7 @@ def test_sigint_while_the_workers_compile_stops_the_sweep(tmp_path):
     with err_file.open("w") as err_fh:
         proc = subprocess.Popen([sys.executable, "-m", "tuner.cli", "sweep", str(study),
                                  "--workers", "2", "--output", str(out)], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=err_fh, text=True)
+                                stdout=subprocess.DEVNULL, stderr=err_fh, text=True, env=env)
         t0 = time.monotonic()
         while not (out / "journal.log.workers").is_dir() or not any(
                 (out / "journal.log.workers").iterdir()):  # the workers have started
