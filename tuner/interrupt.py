@@ -69,17 +69,20 @@ def install() -> bool:
 
 @contextlib.contextmanager
 def handling() -> Iterator[None]:
-    """This module's SIGINT handler for the block, the previous one restored after."""
+    """This module's SIGINT handler for the block; the previous handler and state restored
+    after (a signal the block received does not outlive it: a later ``check`` in the same
+    process, e.g. the next test of a test worker, would raise it)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.getsignal(signal.SIGINT)
+    old, was = signal.getsignal(signal.SIGINT), dict(_state)
     reset()
     install()
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+        _state.update(was)
 
 
 @contextlib.contextmanager

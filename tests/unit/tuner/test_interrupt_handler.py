@@ -68,6 +68,8 @@ def test_sigint_outside_interruptible_waits_for_the_next_check():
         with pytest.raises(interrupt.Interrupted), interrupt.interruptible():
             pass  # entering an interruptible block with the signal pending
     assert signal.getsignal(signal.SIGINT) is not interrupt._handler  # restored
+    assert not interrupt.requested()  # the block's signal does not outlive it
+    interrupt.check()  # (a later solve in this process is not stopped by it)
 
 
 def test_deferred_block_finishes_then_raises():
