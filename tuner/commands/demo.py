@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="quick setup sweep on the default car (under a minute)",
         description="Run the bundled demo study (studies/demo.toml) from scratch and print the "
                     "recommended setup and its timeslip against the default setup.")
-    p.add_argument("--trials", type=int, help="trials (default: the demo study's budget)")
+    p.add_argument("--trials", type=int, help="setups to try (default: the demo study's budget)")
     p.add_argument("--output", type=Path,
                    help="output folder (default: studies/out/tuner-demo/)")
     p.add_argument("--seed", type=int, help="sampler seed")
@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
     st = open_study(ctx)
     summary = summarize(ctx, st, result.wall_s)
     files = write_outputs(ctx, st, summary)
-    print(f"\n{summary['n_trials']} setups tried in {result.wall_s:.1f} s, "
+    print(f"\n{summary['n_setups']} setups tried in {result.wall_s:.1f} s, "
           f"{summary['n_feasible']} inside every limit")
     for note in ctx.notes:
         print(f"note: {note}")

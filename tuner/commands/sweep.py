@@ -26,10 +26,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sweep", help="search clutch setups for given conditions (optuna)",
         description="Search weights, timers, jets, starting finger, preload, discs and gear "
                     "for the quickest run inside the limits of a study file. Studies resume: "
-                    "rerunning adds trials up to --trials.")
+                    "rerunning adds setups up to --trials.")
     p.add_argument("study", type=Path, help="study file (TOML), e.g. studies/demo.toml")
-    p.add_argument("--trials", type=int, help="total trials the study should hold, across all "
-                   "workers and reruns (default: the study's budget.trials)")
+    p.add_argument("--trials", type=int, help="distinct setups the study should have tried, "
+                   "across all workers and reruns (default: the study's budget.trials); a "
+                   "setup is never simulated twice")
     p.add_argument("--workers", type=int, help="local worker processes (default: budget.workers)")
     p.add_argument("--storage", help="postgresql://... (RDB, many machines) or a journal file "
                    "path (default: OUTPUT/journal.log)")

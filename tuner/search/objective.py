@@ -7,10 +7,17 @@ recovery) and ``run``: metrics, margins (limit units, positive inside) and per-l
 sum of the positive violations, or the largest violation when all are inside. Feasibility and
 the samplers' ranking of infeasible trials (by summed violation) are as with one constraint
 per limit, at one journal write instead of six.
+
+No setup is simulated twice: under the study's setup lock (``storage.setup_lock``) a trial
+records its parameters and looks for another trial holding the same setup (``setups.py``);
+if there is one, the trial is a duplicate (user attr ``duplicate_of``, stored FAIL through
+``DuplicateSetupError``, never simulated; ``distinct.py`` says why FAIL). ``run`` is set
+only on a trial that was simulated.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import os
@@ -25,6 +32,7 @@ from model import ModelInputError, ParameterSet, SimulationError, simulate
 from .. import interrupt
 from ..output import json_safe
 from ..plausibility import flags
+from .setups import DUPLICATE_ATTR, Setups, unique
 from .space import Space
 from .study_file import LIMITS, Study
 
@@ -37,6 +45,11 @@ REPORTED = ("et_60ft_s", "et_330ft_s", "et_660ft_s", "mph_660ft", "et_1000ft_s",
             "engine_rpm_max_after_0_3s", "shake_margin")
 
 Evaluate = Callable[[ParameterSet], dict[str, float]]
+Lock = Callable[[], contextlib.AbstractContextManager]
+
+
+class DuplicateSetupError(Exception):
+    """The trial asked for a setup another trial holds: stored FAIL, not simulated."""
 
 
 def shake_function() -> Callable[[ParameterSet], float] | None:
@@ -65,18 +78,21 @@ def _clean(x: Any) -> Any:
 
 
 class Objective:
-    """Callable for ``study.optimize``. One per process; simulations are memoised by
-    parameters (a discrete space repeats itself)."""
+    """Callable for ``study.optimize`` (``catch=(DuplicateSetupError,)``). One per process;
+    ``lock`` is the study's setup lock (none: one process on the study)."""
 
     def __init__(self, study: Study, space: Space, metric: str,
-                 evaluate: Evaluate | None = None):
+                 evaluate: Evaluate | None = None, lock: Lock = contextlib.nullcontext):
         self.study, self.space, self.metric = study, space, metric
         self.evaluate = evaluate or simulate_metrics
         self.shake = shake_function() if "shake_margin_min" in study.limits else None
         self.notes: list[str] = []
         if "shake_margin_min" in study.limits and self.shake is None:
             self.notes.append("limits.shake_margin_min skipped: model.shake is not available")
-        self._memo: dict[tuple, dict] = {}
+        self.lock = lock
+        self.setups = Setups(space.names())
+        self.n_simulated = 0  # setups this process simulated
+        self.duplicates: set[int] = set()  # numbers of its duplicate trials
         self._tag = worker_tag()
 
     @property
@@ -87,7 +103,15 @@ class Objective:
 
     def __call__(self, trial: optuna.Trial) -> float | tuple[float, float]:
         trial.set_user_attr("worker", self._tag)
-        params = self.space.suggest(trial)
+        with self.lock():  # record the setup and check it, one worker at a time
+            params = self.space.suggest(trial)
+            owner = self.setups.owner(trial.study.get_trials(deepcopy=False), trial)
+            if owner is not None:
+                trial.set_user_attr(DUPLICATE_ATTR, owner)
+        if owner is not None:
+            self.duplicates.add(trial.number)
+            raise DuplicateSetupError(f"trial {trial.number}: the setup of trial {owner}")
+        self.n_simulated += 1
         try:
             with interrupt.interruptible():  # Ctrl-C: this trial FAIL (optuna), no penalty
                 result = self.evaluate_params(params)
@@ -103,12 +127,6 @@ class Objective:
 
     def evaluate_params(self, params: dict[str, float]) -> dict[str, Any]:
         """Objective values, metrics, margins, constraints (and error) of one parameter set."""
-        key = tuple(sorted(params.items()))
-        if key not in self._memo:
-            self._memo[key] = self._evaluate(params)
-        return self._memo[key]
-
-    def _evaluate(self, params: dict[str, float]) -> dict[str, Any]:
         warnings: list[str] = []
         try:
             ps = self.space.apply(params)
@@ -181,10 +199,10 @@ def feasible(trial: optuna.trial.FrozenTrial) -> bool:
 
 
 def binding_limit(trials) -> dict[str, Any] | None:
-    """The limit most trials miss (of the completed ones that reached the finish line): its
-    key, how many miss it, of how many, and the margin of the one nearest to it (limit units,
-    negative). None without such trials or when nothing is missed."""
-    runs = [run_of(t) for t in trials if t.state == optuna.trial.TrialState.COMPLETE
+    """The limit most trials miss (of the completed ones that reached the finish line, one
+    per setup): its key, how many miss it, of how many, and the margin of the one nearest to
+    it (limit units, negative). None without such trials or when nothing is missed."""
+    runs = [run_of(t) for t in unique(trials) if t.state == optuna.trial.TrialState.COMPLETE
             and "error" not in run_of(t) and run_of(t).get("margins")]
     missed: dict[str, list[float]] = {}
     for r in runs:

@@ -1,5 +1,6 @@
 """What a sweep hands back: the top feasible setups with their increments and margins, the
-best one as a setup file, parameter importances, history and Pareto plots."""
+best one as a setup file, parameter importances, history and Pareto plots. Each setup is
+listed once (``setups.unique``: the first trial of it; a duplicate is never a row)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from .conditions import describe
 from .identity import IDENTITY_SHA_ATTR
 from .objective import REPORTED, feasible, margins_of, run_of
 from .runner import Context
+from .setups import Setups, is_duplicate, unique
 from .study_file import LIMITS
 
 INCREMENTS = ("et_60ft_s", "et_330ft_s", "et_660ft_s", "et_1000ft_s", "et_1320ft_s")
@@ -40,8 +42,9 @@ def pareto_front(trials: list[FrozenTrial]) -> list[FrozenTrial]:
 
 
 def ranked(st: optuna.Study) -> list[FrozenTrial]:
-    """Feasible completed trials, best first (multi-objective: the Pareto front first)."""
-    ok = [t for t in st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    """Feasible completed trials, one per setup, best first (multi-objective: the Pareto
+    front first)."""
+    ok = [t for t in unique(st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
           if feasible(t)]
     if len(st.directions) > 1:
         front = pareto_front(ok)
@@ -78,7 +81,7 @@ def summarize(ctx: Context, st: optuna.Study, wall_s: float) -> dict[str, Any]:
         "target_s": ctx.study.target_s, "second_objective": ctx.study.second_objective,
         "conditions": describe(ctx.space.base), "limits": dict(ctx.study.limits),
         "best": best, "top": top, "baseline": base, "gain_s": gain,
-        **counts(st), "wall_s": wall_s,
+        **counts(st), **space_counts(ctx, st), "wall_s": wall_s,
         "pareto": [t.number for t in pareto_front(order)] if ctx.study.multi_objective else [],
         "output": str(ctx.output),
     }
@@ -87,12 +90,15 @@ def summarize(ctx: Context, st: optuna.Study, wall_s: float) -> dict[str, Any]:
 def counts(st: optuna.Study) -> dict[str, int]:
     """Trials by what became of them, read from the storage. ``n_complete`` (optuna's
     COMPLETE) = feasible + infeasible (outside a limit) + no_finish (the simulation failed:
-    stored with the penalty time); with failed, pruned and running they sum to n_trials."""
+    stored with the penalty time); with failed, pruned, running and duplicates (asked again,
+    not simulated: stored FAIL, not counted failed) they sum to n_trials."""
     n = dict.fromkeys(("n_feasible", "n_infeasible", "n_no_finish", "n_failed", "n_pruned",
-                       "n_running"), 0)
+                       "n_running", "n_duplicates"), 0)
     trials = st.get_trials(deepcopy=False)
     for t in trials:
-        if t.state == TrialState.COMPLETE:
+        if is_duplicate(t):
+            key = "n_duplicates"
+        elif t.state == TrialState.COMPLETE:
             key = ("n_no_finish" if "error" in run_of(t) else
                    "n_feasible" if feasible(t) else "n_infeasible")
         else:
@@ -105,7 +111,16 @@ def counts(st: optuna.Study) -> dict[str, int]:
 
 
 COUNT_KEYS = ("n_trials", "n_complete", "n_feasible", "n_infeasible", "n_no_finish",
-              "n_failed", "n_pruned", "n_running")
+              "n_failed", "n_pruned", "n_running", "n_duplicates", "n_setups", "space_setups",
+              "exhausted")
+
+
+def space_counts(ctx: Context, st: optuna.Study) -> dict[str, Any]:
+    """``n_setups`` (distinct setups with a result or in simulation), ``space_setups`` (how
+    many the space has) and ``exhausted`` (every one of them tried)."""
+    held = len(Setups(ctx.space.names()).held(st.get_trials(deepcopy=False)))
+    size = ctx.space.size()
+    return {"n_setups": held, "space_setups": size, "exhausted": held >= size}
 
 
 def counts_text(summary: dict[str, Any]) -> str:
@@ -117,6 +132,8 @@ def counts_text(summary: dict[str, Any]) -> str:
         done.append(f"{n['n_no_finish']} did not finish (penalty time)")
     rest = [f"{n['n_failed']} failed"] + [f"{n[k]} {k[2:]}" for k in ("n_pruned", "n_running")
                                            if n[k]]
+    if n.get("n_duplicates"):
+        rest.append(f"{n['n_duplicates']} duplicates (asked again, not simulated)")
     return (f"{n['n_trials']} trials{new}: {n['n_complete']} complete ({', '.join(done)}), "
             + ", ".join(rest))
 
@@ -187,7 +204,7 @@ def write_best_setup(ctx: Context, best: dict[str, Any], path: Path) -> Path:
 
 def importances(ctx: Context, st: optuna.Study) -> dict[str, float]:
     """PED-ANOVA importances of the first objective over feasible trials ({} if too few)."""
-    ok = [t for t in st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    ok = [t for t in unique(st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
           if feasible(t)]
     if len(ok) < 4 or len(ctx.space.names()) < 2:
         return {}

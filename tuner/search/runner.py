@@ -1,5 +1,10 @@
-"""Run a sweep: create or resume the optuna study, share the remaining trials among local
-worker processes (each builds its model once), cap the total across all workers."""
+"""Run a sweep: create or resume the optuna study, share the remaining setups among local
+worker processes (each builds its model once), cap the total across all workers.
+
+The budget (``[budget] trials``, ``--trials``) counts setups tried: trials that are not
+duplicates (``setups.py``), finished or running, read from the storage. A study ends when it
+has that many, when every setup of the (discrete) space is held, or at ``ASK_FACTOR`` asks per
+setup of the budget (duplicates included); ``budget_notes`` says which."""
 
 from __future__ import annotations
 
@@ -8,6 +13,7 @@ import dataclasses
 import logging
 import multiprocessing as mp
 import os
+import re
 import signal
 import sys
 import time
@@ -16,28 +22,37 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import optuna
-from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
 from .. import interrupt
 from ..errors import UserError
 from ..output import check_folder, check_writable
 from .conditions import baseline, objective_metric
+from .distinct import DistinctSampler
 from .identity import Version, fingerprint, resolve, stamp
-from .objective import INTERRUPTED, Evaluate, Objective
+from .objective import INTERRUPTED, DuplicateSetupError, Evaluate, Objective
+from .setups import Setups, is_duplicate
 from .space import Space
-from .storage import Workers, fail_dead_local_trials, is_url, journal_path, open_storage
+from .storage import (
+    Workers,
+    fail_dead_local_trials,
+    is_url,
+    journal_path,
+    open_storage,
+    setup_lock,
+)
 from .study_file import Study, load_study
 
 COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
 STOP_S = 1.0  # Ctrl-C: how long a worker may take to mark its trial failed before SIGKILL
+ASK_FACTOR = 3  # a study holds at most this many trials (duplicates too) per budgeted setup
 
 
 @dataclass(frozen=True)
 class Options:
     """Command-line choices over the study file's defaults."""
 
-    trials: int | None = None  # total trials the study should hold (a cap across workers)
+    trials: int | None = None  # setups the study should have tried (a cap across workers)
     workers: int | None = None
     storage: str | None = None  # URL or journal path; default: journal in the output folder
     output: Path | None = None
@@ -84,9 +99,10 @@ class Context:
 @dataclass
 class RunResult:
     wall_s: float
-    n_new: int
+    n_new: int  # new trials (duplicates included)
     recovered: list[int]
     worker_errors: list[str]
+    n_duplicates: int = 0  # of them, duplicates (asked again, not simulated)
 
 
 def prepare(study_path: str | Path, options: Options = Options(),
@@ -121,9 +137,9 @@ def prepare(study_path: str | Path, options: Options = Options(),
     return ctx
 
 
-def make_sampler(ctx: Context, worker: int = 0) -> optuna.samplers.BaseSampler:
-    """The study's sampler; worker ``k`` uses seed + k. Constraints reach the samplers
-    through ``trial.set_constraint`` (objective.py)."""
+def base_sampler(ctx: Context, worker: int = 0) -> optuna.samplers.BaseSampler:
+    """The study's sampler as optuna has it; worker ``k`` uses seed + k. Constraints reach
+    the samplers through ``trial.set_constraint`` (objective.py)."""
     s = ctx.study
     seed = None if ctx.seed is None else ctx.seed + worker
     with warnings.catch_warnings():
@@ -134,6 +150,12 @@ def make_sampler(ctx: Context, worker: int = 0) -> optuna.samplers.BaseSampler:
             return optuna.samplers.NSGAIISampler(seed=seed)
         return optuna.samplers.TPESampler(seed=seed, n_startup_trials=s.n_startup_trials,
                                           multivariate=s.multivariate)
+
+
+def make_sampler(ctx: Context, worker: int = 0) -> optuna.samplers.BaseSampler:
+    """The study's sampler, proposing only setups the study does not hold (distinct.py)."""
+    seed = None if ctx.seed is None else ctx.seed + worker
+    return DistinctSampler(base_sampler(ctx, worker), ctx.space, seed)
 
 
 def open_study(ctx: Context, worker: int = 0) -> optuna.Study:
@@ -155,7 +177,58 @@ def open_study(ctx: Context, worker: int = 0) -> optuna.Study:
 
 
 def count(st: optuna.Study, states=COUNTED) -> int:
-    return len(st.get_trials(deepcopy=False, states=states))
+    """Trials in ``states`` that tried a setup (duplicates, never simulated, left out)."""
+    return sum(not is_duplicate(t) for t in st.get_trials(deepcopy=False, states=states))
+
+
+@dataclass(frozen=True)
+class Tally:
+    """Where a study stands against its budget, read from the storage."""
+
+    tried: int  # trials that tried a setup, finished or running (the budget counts these)
+    asks: int  # every trial, duplicates included
+    held: int  # distinct setups held (a result, or a simulation under way)
+
+
+def tally(st: optuna.Study, setups: Setups) -> Tally:
+    trials = st.get_trials(deepcopy=False)
+    tried = sum(not is_duplicate(t) for t in trials
+                if t.state in COUNTED + (TrialState.RUNNING,))
+    return Tally(tried, len(trials), len(setups.held(trials)))
+
+
+class Budget:
+    """Stops this worker's ``optimize``: its share of setups simulated, or, for the study as
+    a whole (other workers, other machines), the budget reached, every setup of the space
+    held, or ``ASK_FACTOR`` asks per budgeted setup."""
+
+    def __init__(self, ctx: Context, objective: Objective, share: int):
+        self.ctx, self.objective, self.share = ctx, objective, share
+        self.size = ctx.space.size()
+        self.setups = Setups(ctx.space.names())
+
+    def __call__(self, st: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        if self.objective.n_simulated >= self.share:
+            st.stop()
+            return
+        t = tally(st, self.setups)
+        if (t.tried >= self.ctx.total_trials or t.held >= self.size
+                or t.asks >= ASK_FACTOR * self.ctx.total_trials):
+            st.stop()
+
+
+def budget_notes(ctx: Context, st: optuna.Study) -> list[str]:
+    """Why the study has fewer setups than its budget, or that the space has none left."""
+    size, total = ctx.space.size(), ctx.total_trials
+    t = tally(st, Setups(ctx.space.names()))
+    if t.held >= size:
+        asked = f" (the budget asked for {total})" if total > size else ""
+        return [f"the space is exhausted: all {size} of its setups tried{asked}"]
+    if t.tried < total and t.asks >= ASK_FACTOR * total:
+        return [f"stopped at the cap of {ASK_FACTOR * total} asks ({ASK_FACTOR} x the budget): "
+                f"{t.tried} of {total} setups tried, the sampler kept proposing setups "
+                "already tried"]
+    return []
 
 
 class _QuietWhenInterrupted(logging.Filter):
@@ -166,6 +239,19 @@ class _QuietWhenInterrupted(logging.Filter):
 
 
 _QUIET = _QuietWhenInterrupted()
+_TRIAL_FAILED = re.compile(r"Trial (\d+) failed")
+
+
+class _QuietDuplicates(logging.Filter):
+    """Optuna logs a duplicate (a FAIL trial) as a failure, twice: not these."""
+
+    def __init__(self, numbers: set[int]):
+        super().__init__()
+        self.numbers = numbers
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        m = _TRIAL_FAILED.match(str(record.msg))
+        return not (m and int(m.group(1)) in self.numbers)
 
 
 class Progress:
@@ -192,20 +278,29 @@ def _stop_if_interrupted(st: optuna.Study, trial: optuna.trial.FrozenTrial) -> N
 
 def run_worker(ctx: Context, worker: int, n_trials: int, progress: Progress | None = None
                ) -> int:
-    """Run up to ``n_trials`` trials in this process; returns how many it ran. A Ctrl-C
-    (``interrupt.Interrupted``) stops it with the trial in flight marked FAIL."""
+    """Simulate up to ``n_trials`` new setups in this process (at most ``ASK_FACTOR`` times
+    as many asks); returns how many setups it tried. A Ctrl-C (``interrupt.Interrupted``)
+    stops it with the trial in flight marked FAIL."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    logging.getLogger("optuna.study._optimize").addFilter(_QUIET)
+    log = logging.getLogger("optuna.study._optimize")
+    log.addFilter(_QUIET)
     st = open_study(ctx, worker)
     if not is_url(ctx.options.storage):
         Workers(journal_path(ctx.output, ctx.options.storage)).register()
-    objective = Objective(ctx.study, ctx.space, ctx.metric, ctx.evaluate)
+    objective = Objective(ctx.study, ctx.space, ctx.metric, ctx.evaluate,
+                          lock=setup_lock(st._storage, ctx.name))
+    quiet = _QuietDuplicates(objective.duplicates)
+    log.addFilter(quiet)
     before = count(st)
-    callbacks = [MaxTrialsCallback(ctx.total_trials, states=COUNTED), _stop_if_interrupted]
+    callbacks = [Budget(ctx, objective, n_trials), _stop_if_interrupted]
     if progress is not None:
         callbacks.append(lambda s, t: progress.update(s))
-    if n_trials > 0:
-        st.optimize(objective, n_trials=n_trials, callbacks=callbacks)
+    try:
+        if n_trials > 0:
+            st.optimize(objective, n_trials=ASK_FACTOR * n_trials, callbacks=callbacks,
+                        catch=(DuplicateSetupError,))
+    finally:
+        log.removeFilter(quiet)
     ctx.notes.extend(n for n in objective.notes if n not in ctx.notes)
     return count(st) - before
 
@@ -226,13 +321,14 @@ def _child(study_path: str, options: Options, worker: int, n_trials: int) -> Non
 
 
 def shares(remaining: int, workers: int) -> list[int]:
-    """Split ``remaining`` trials as evenly as possible among ``workers``."""
+    """Split ``remaining`` setups as evenly as possible among ``workers``."""
     return [remaining // workers + (1 if k < remaining % workers else 0) for k in range(workers)]
 
 
 def run(ctx: Context) -> RunResult:
-    """Run the remaining trials of the study in child worker processes (a custom evaluation,
-    for tests, in this one). A dead child is reported; its completed trials are kept."""
+    """Try the remaining setups of the study in child worker processes (a custom evaluation,
+    for tests, in this one): the budget less the setups tried, at most as many as the space
+    has left. A dead child is reported; its completed trials are kept."""
     t0 = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     st = open_study(ctx)
@@ -243,8 +339,9 @@ def run(ctx: Context) -> RunResult:
         Workers(journal).register()
     before = count(st)
     first = len(st.get_trials(deepcopy=False))  # this run's trials are numbered from here
-    done = count(st, COUNTED + (TrialState.RUNNING,))
-    remaining = max(0, ctx.total_trials - done)
+    t = tally(st, Setups(ctx.space.names()))
+    cap = ASK_FACTOR * ctx.total_trials - t.asks
+    remaining = max(0, min(ctx.total_trials - t.tried, ctx.space.size() - t.held, cap))
     n_workers = max(1, min(ctx.n_workers, remaining)) if remaining else 1
     share = shares(remaining, n_workers)
     procs: list[mp.process.BaseProcess] = []
@@ -283,7 +380,10 @@ def run(ctx: Context) -> RunResult:
             errors.append(f"worker {k} stopped with {how}; its completed trials are "
                           "kept, rerun to resume")
     st = open_study(ctx)
-    return RunResult(time.perf_counter() - t0, count(st) - before, recovered, errors)
+    ctx.notes.extend(n for n in budget_notes(ctx, st) if n not in ctx.notes)
+    new = st.get_trials(deepcopy=False)[first:]
+    return RunResult(time.perf_counter() - t0, len(new), recovered, errors,
+                     sum(is_duplicate(t) for t in new))
 
 
 def _wait(procs: list[mp.process.BaseProcess], bar: Progress | None) -> None:

@@ -8,7 +8,10 @@ sampled by index.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
+
+from optuna.distributions import BaseDistribution, FloatDistribution, IntDistribution
 
 from model import ModelInputError, ParameterSet
 
@@ -77,6 +80,19 @@ class Space:
                 params[name] = _snap(trial.suggest_float(name, low, high, step=step),
                                      self._range_of(name))
         return params
+
+    def distributions(self) -> dict[str, BaseDistribution]:
+        """The optuna distribution of each parameter, as ``suggest`` asks for it."""
+        out: dict[str, BaseDistribution] = {}
+        for name in self.names():
+            kind, low, high, step = self.bounds(name)
+            out[name] = (IntDistribution(int(low), int(high), step=int(step)) if kind == "int"
+                         else FloatDistribution(low, high, step=step))
+        return out
+
+    def size(self) -> int:
+        """How many distinct setups the space holds (the product of the grid sizes)."""
+        return math.prod(len(self.grid_values(n)) for n in self.names())
 
     def grid_values(self, name: str) -> list[float]:
         """Every value a parameter can take (for brute force and plots)."""

@@ -3,17 +3,21 @@ RDB URL (``postgresql://...``, ``sqlite:///...``) for many machines. Studies res
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import hashlib
 import importlib.util
 import json
 import os
 import socket
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import optuna
 from optuna.storages import JournalStorage, RDBStorage
+from optuna.storages._cached_storage import _CachedStorage
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
@@ -63,6 +67,47 @@ class FlockLock:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 
+    def __enter__(self) -> FlockLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class AdvisoryLock:
+    """A PostgreSQL session advisory lock on its own connection (the server drops it when
+    the connection of a dead worker goes)."""
+
+    def __init__(self, engine: Any, name: str):
+        digest = hashlib.sha256(name.encode()).digest()
+        self.engine, self.key = engine, int.from_bytes(digest[:8], "big", signed=True)
+        self._conn: Any = None
+
+    def __enter__(self) -> AdvisoryLock:
+        from sqlalchemy import text
+
+        conn = self.engine.connect()
+        try:
+            conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": self.key})
+        except BaseException:
+            conn.invalidate()
+            raise
+        self._conn = conn
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        from sqlalchemy import text
+
+        conn, self._conn = self._conn, None
+        try:
+            conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": self.key})
+            conn.commit()
+            conn.close()
+        except BaseException:
+            conn.invalidate()  # the server drops the lock with the connection
+            raise
+
 
 class JournalFile(JournalFileBackend):
     """Optuna's journal file, with the fsync after each append made optional.
@@ -104,6 +149,27 @@ def open_storage(storage: str | None, output_dir: Path,
     path.parent.mkdir(parents=True, exist_ok=True)
     repair_journal(path)
     return JournalStorage(JournalFile(str(path), fsync=fsync))
+
+
+def setup_lock(storage: optuna.storages.BaseStorage, study_name: str
+               ) -> Callable[[], contextlib.AbstractContextManager]:
+    """The lock under which a worker checks which setups the study holds and records its own
+    (objective.py), so that two workers never simulate one setup: an ``flock`` beside the
+    journal or SQLite file, a PostgreSQL advisory lock; none for other storages (in memory:
+    one process; MySQL: a race may then make two trials of one setup, reported once)."""
+    if isinstance(storage, _CachedStorage):  # how optuna wraps an RDBStorage in a study
+        storage = storage._backend
+    if isinstance(storage, JournalStorage):
+        path = getattr(getattr(storage, "_backend", None), "_file_path", None)
+        if path:
+            return lambda: FlockLock(f"{path}.setups")
+    elif isinstance(storage, RDBStorage):
+        url = storage.engine.url
+        if url.get_backend_name() == "postgresql":
+            return lambda: AdvisoryLock(storage.engine, f"tuner-setups:{study_name}")
+        if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
+            return lambda: FlockLock(f"{url.database}.setups")
+    return contextlib.nullcontext
 
 
 def rdb_url(url: str) -> str:

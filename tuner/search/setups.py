@@ -1,0 +1,103 @@
+"""Which setups a study holds. A setup is a point of the space's discrete grid, compared by
+its grid indices (never by float equality: 8.5 g and 8.500000000000002 g are one setup).
+
+A trial that asks for a setup another trial already holds (finished, or in simulation on
+another worker) is a duplicate: it carries the user attr ``duplicate_of`` (that trial's
+number), is stored FAIL and is never simulated (``distinct.py`` says why FAIL). Keys of
+finished trials are cached: a study of thousands of trials is read once per trial, not
+recomputed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+from optuna.distributions import (
+    BaseDistribution,
+    CategoricalDistribution,
+    FloatDistribution,
+    IntDistribution,
+)
+from optuna.trial import FrozenTrial, TrialState
+
+DUPLICATE_ATTR = "duplicate_of"
+#: a setup is held by a trial in these states (a FAIL one, interrupted or killed, has no result)
+HOLDING = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING)
+
+Key = tuple[tuple[str, Any], ...]
+
+
+def grid_index(value: Any, dist: BaseDistribution) -> Any:
+    """The value's index on the distribution's grid (a continuous value stands for itself)."""
+    if isinstance(dist, (IntDistribution, FloatDistribution)) and dist.step is not None:
+        return round((value - dist.low) / dist.step)
+    if isinstance(dist, CategoricalDistribution):
+        return dist.choices.index(value)
+    return value
+
+
+def grid_value(index: int, dist: IntDistribution | FloatDistribution) -> int | float:
+    """The grid point ``index`` of a stepped distribution, without float noise."""
+    if isinstance(dist, IntDistribution):
+        return int(dist.low + index * dist.step)
+    return round(dist.low + index * dist.step, 9)
+
+
+def grid_key(params: dict[str, Any], distributions: dict[str, BaseDistribution]) -> Key:
+    """The setup of a parameter set, by grid index, in name order."""
+    return tuple((n, grid_index(params[n], distributions[n])) for n in sorted(params))
+
+
+def key_of(trial: FrozenTrial) -> Key:
+    return grid_key(trial.params, trial.distributions)
+
+
+def is_duplicate(trial: FrozenTrial) -> bool:
+    """A trial that asked again for a setup the study holds (not simulated)."""
+    return DUPLICATE_ATTR in trial.user_attrs
+
+
+def unique(trials: Iterable[FrozenTrial]) -> list[FrozenTrial]:
+    """The first trial (lowest number) of each setup, in the given order; duplicates out (a
+    study written before duplicates were marked may hold one setup in several trials).
+    Trials without parameters are kept: they are no setup."""
+    trials = [t for t in trials if not is_duplicate(t)]
+    first: dict[Key, int] = {}
+    for t in sorted(trials, key=lambda t: t.number):
+        first.setdefault(key_of(t), t.number)
+    return [t for t in trials if not t.params or first[key_of(t)] == t.number]
+
+
+class Setups:
+    """The setups held by the trials of one study of a space with parameters ``names``."""
+
+    def __init__(self, names: Iterable[str]):
+        self.names = frozenset(names)
+        self._keys: dict[int, Key | None] = {}  # finished trials (they no longer change)
+
+    def key(self, trial: FrozenTrial) -> Key | None:
+        """The trial's setup, or None while it has not every parameter of the space."""
+        if trial._trial_id in self._keys:
+            return self._keys[trial._trial_id]
+        key = key_of(trial) if self.names <= trial.params.keys() else None
+        if trial.state.is_finished():
+            self._keys[trial._trial_id] = key
+        return key
+
+    def held(self, trials: Iterable[FrozenTrial], exclude: int | None = None
+             ) -> dict[Key, int]:
+        """Setups held (result or simulation under way): key -> the lowest trial number."""
+        out: dict[Key, int] = {}
+        for t in trials:
+            if t.state not in HOLDING or t.number == exclude or is_duplicate(t):
+                continue
+            key = self.key(t)
+            if key is not None and (key not in out or t.number < out[key]):
+                out[key] = t.number
+        return out
+
+    def owner(self, trials: Iterable[FrozenTrial], trial: FrozenTrial | Any) -> int | None:
+        """The number of another trial holding this trial's setup, or None."""
+        key = grid_key(trial.params, trial.distributions)
+        return self.held(trials, exclude=trial.number).get(key)
