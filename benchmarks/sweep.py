@@ -1,23 +1,47 @@
-"""Sweep throughput: trials per second of a 1000-trial study on one process and on two worker
-processes sharing one journal file, and their ratio.
+"""Sweep throughput and search quality.
 
-Targets (issue 4): >= 20 trials/s with two workers on a 2-core machine; two workers >= 1.6x one.
-Usage: .venv/bin/python benchmarks/sweep.py [--trials 1000] [--sampler tpe|random]
+Throughput: trials per second of a 1000-trial study on one process and on two worker
+processes sharing one journal file, their ratio, and of those trials the distinct setups
+(a setup asked again is a repeat: before issue 13 a repeat on another worker was simulated
+again; now it is avoided, or stored as a duplicate and never simulated), so distinct setups
+per second. Targets (issue 4): >= 20 trials/s with two workers on a 2-core machine; two
+workers >= 1.6x one.
+
+Quality (issue 13): the space, conditions and limits of ``studies/demo.toml``, one process,
+several sampler seeds, N distinct setups each: the best feasible value after N distinct
+setups of this sweep against the sequential loop as it was (the study's sampler alone, a
+repeated setup told its memoised value again), which needs more asks for N setups; and the
+fraction of asks that repeated a setup. Both loops see the same numbers: every setup is
+simulated once per benchmark (cached by its setup), so many seeds stay cheap. Run on an
+older checkout, "this sweep" is the sweep of that checkout (there, the budget counted asks).
+
+Usage: PYTHONPATH=. .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality]
+       [--trials 1000] [--sampler tpe|random] [--quality-trials 200] [--seeds 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import resource
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
-from tuner.search import Options, prepare, run
+import optuna
+
+from model import simulate
+from tuner.search import Options, objective, prepare, run, runner
+from tuner.search.objective import Objective, aggregate, feasible
+from tuner.search.report import ranked
 from tuner.search.runner import open_study
 
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "studies" / "demo.toml"
 STUDY = """
 [study]
 name = "bench"
@@ -59,10 +83,28 @@ def runqueue_wait_s() -> float:
         return float("nan")
 
 
+def setup_of(params: dict) -> tuple:
+    """A setup, robust to float noise (every step of the studies here is >= 0.5)."""
+    return tuple(sorted((k, round(float(v), 6)) for k, v in params.items()))
+
+
+def repeats(trials: list[optuna.trial.FrozenTrial]) -> tuple[int, int, int]:
+    """(asks, distinct setups, setups simulated more than once) of a study's trials. A trial
+    that was simulated holds ``run`` (a duplicate never does; before issue 13 a repeat on
+    another worker was simulated again, one on the same worker was memoised)."""
+    seen = Counter(setup_of(t.params) for t in trials if t.params)
+    workers: dict[tuple, set] = {}
+    for t in trials:
+        if t.params and "run" in t.user_attrs:
+            workers.setdefault(setup_of(t.params), set()).add(t.user_attrs.get("worker"))
+    again = sum(len(w) > 1 for w in workers.values())
+    return len(trials), len(seen), again
+
+
 def measure(folder: Path, sampler: str, trials: int,
-            workers: int) -> tuple[float, int, float, float]:
-    """Wall time, trial count, CPU seconds and worker 0's wait for a core, of a fresh study
-    run with ``workers`` processes."""
+            workers: int) -> tuple[float, list, float, float]:
+    """Wall time, trials, CPU seconds and worker 0's wait for a core, of a fresh study run
+    with ``workers`` processes."""
     out = folder / f"w{workers}"
     study = folder / f"bench_{workers}.toml"
     study.write_text(STUDY % sampler)
@@ -72,33 +114,162 @@ def measure(folder: Path, sampler: str, trials: int,
     wall, cpu, queued = time.perf_counter() - t0, cpu_s() - c0, runqueue_wait_s() - q0
     if res.worker_errors:
         sys.exit(f"benchmark: {res.worker_errors}")
-    n = len(open_study(ctx).trials)
-    return wall, n, cpu, queued
+    return wall, open_study(ctx).trials, cpu, queued
+
+
+def throughput(args: argparse.Namespace) -> None:
+    print(f"sweep throughput: {args.trials} trials, {args.sampler} sampler, journal file "
+          f"storage, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} before")
+    rates = []
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
+        for workers, label in ((1, "one process:     "), (2, "two worker procs:")):
+            wall, trials, cpu, queued = measure(Path(tmp), args.sampler, args.trials, workers)
+            asks, distinct, again = repeats(trials)
+            rates.append(asks / wall)
+            wait = "" if workers == 1 else f"{cpu / wall:.2f} cores busy of 2; worker 0 "
+            print(f"  {label} {asks} trials in {wall:7.1f} s = {asks / wall:6.1f} trials/s, "
+                  f"{distinct} distinct setups = {distinct / wall:6.1f} setups/s; repeats "
+                  f"{asks - distinct} ({100 * (asks - distinct) / asks:.1f} % of the asks), "
+                  f"{again} setups simulated by two workers ({1e3 * cpu / asks:.0f} CPU ms "
+                  f"a trial; {wait}waited for a core {100 * queued / wall:.0f} % of the time)")
+    ratio = rates[1] / rates[0]
+    print(f"  ratio two/one: {ratio:.2f}x (target >= 1.6x); two workers {rates[1]:.1f} "
+          f"trials/s (target >= 20); load average {os.getloadavg()[0]:.2f} after (other "
+          "processes compete for the cores when it is above 2)")
+
+
+class Cache:
+    """Each setup simulated once per benchmark: metrics and shake margin by setup."""
+
+    def __init__(self):
+        self.runs: dict[str, dict] = {}
+        self.simulated = 0
+
+    def _metrics(self, ps) -> dict:
+        key = json.dumps(ps.setup, sort_keys=True, default=str)
+        if key not in self.runs:
+            self.runs[key] = dict(simulate(ps, jit=True).metrics(shake=True))
+            self.simulated += 1
+        return self.runs[key]
+
+    def evaluate(self, ps) -> dict:
+        return {k: v for k, v in self._metrics(ps).items() if k != "shake_margin"}
+
+    def shake(self, ps) -> float:
+        return float(self._metrics(ps)["shake_margin"])
+
+
+def best_so_far(values: list[float | None]) -> list[float]:
+    """Running best (inf before the first feasible one)."""
+    out, best = [], math.inf
+    for v in values:
+        best = min(best, v) if v is not None else best
+        out.append(best)
+    return out
+
+
+def sequential(ctx, n: int, cache: Cache) -> tuple[list[float | None], int]:
+    """The loop as it was before issue 13: the study's sampler alone, a repeated setup told
+    its memoised value again (COMPLETE). Runs until ``n`` distinct setups (at most 3n asks);
+    returns each ask's feasible value (None if infeasible or a repeat) and the asks."""
+    sampler = getattr(runner, "base_sampler", runner.make_sampler)(ctx)
+    st = optuna.create_study(sampler=sampler)
+    obj = Objective(ctx.study, ctx.space, ctx.metric, cache.evaluate)
+    memo: dict[tuple, dict] = {}
+    firsts: list[float | None] = []
+
+    def tell(trial: optuna.Trial) -> float:
+        params = ctx.space.suggest(trial)
+        key = setup_of(params)
+        new = key not in memo
+        if new:
+            memo[key] = obj.evaluate_params(params)
+        r = memo[key]
+        trial.set_user_attr("run", {k: v for k, v in r.items() if k != "values"})
+        trial.set_constraint("limits", aggregate(r["constraints"].values()))
+        ok = all(v <= 0.0 for v in r["constraints"].values()) and "error" not in r
+        firsts.append(r["values"][0] if new and ok else None)
+        return r["values"][0]
+
+    def stop(study, trial):
+        if len(memo) >= n:
+            study.stop()
+
+    st.optimize(tell, n_trials=3 * n, callbacks=[stop])
+    return firsts, len(st.trials)
+
+
+def product(ctx, cache: Cache) -> tuple[list[float | None], int, int]:
+    """This checkout's sweep (one process): each new setup's feasible value in trial order,
+    the asks and the duplicates."""
+    run(ctx)
+    trials = sorted(open_study(ctx).trials, key=lambda t: t.number)
+    seen: set[tuple] = set()
+    values: list[float | None] = []
+    for t in trials:
+        if not t.params or "duplicate_of" in t.user_attrs or setup_of(t.params) in seen:
+            continue
+        seen.add(setup_of(t.params))
+        values.append(t.values[0] if feasible(t) else None)
+    dups = sum("duplicate_of" in t.user_attrs for t in trials)
+    assert not ranked(open_study(ctx)) or ranked(open_study(ctx))[0].values[0] == min(
+        v for v in values if v is not None)
+    return values, len(trials), dups
+
+
+def quality(args: argparse.Namespace) -> None:
+    n, seeds = args.quality_trials, range(args.seeds)
+    print(f"sweep quality: the space of {DEMO.name}, {n} distinct setups a seed, seeds "
+          f"{seeds.start}..{seeds.stop - 1}, one process; load average "
+          f"{os.getloadavg()[0]:.2f} before")
+    cache = Cache()
+    objective.shake_function = lambda: cache.shake  # the cached shake margin in Objective
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-q-") as tmp:
+        for seed in seeds:
+            ctx = prepare(DEMO, Options(trials=n, seed=seed, output=Path(tmp) / f"s{seed}",
+                                        progress=False), evaluate=cache.evaluate)
+            t0 = time.perf_counter()
+            old, old_asks = sequential(ctx, n, cache)
+            t1 = time.perf_counter()
+            new, new_asks, dups = product(ctx, cache)
+            t2 = time.perf_counter()
+            old_best, new_best = best_so_far(old), best_so_far(new)
+            rows.append((seed, old_best[-1], new_best[-1], old_best[min(n, old_asks) - 1],
+                         old_asks, new_asks, dups, len(new), t1 - t0, t2 - t1))
+    print("  seed  best after N setups (s): before  after  (after - before)  | before after "
+          "N asks | asks for N setups: before  after (duplicates)")
+    for seed, ob, nb, oa_n, oa, na, d, got, to, tn in rows:
+        short = "" if got >= n else f", only {got} setups"
+        print(f"  {seed:4d}  {ob:30.4f} {nb:7.4f}  ({1e3 * (nb - ob):+6.1f} ms)  | "
+              f"{oa_n:18.4f} | {oa:24d} {na:6d} ({d}{short})  [{to:.0f} s, {tn:.0f} s]")
+    ob = [r[1] for r in rows]
+    nb = [r[2] for r in rows]
+    rep_before = sum(r[4] - n for r in rows) / sum(r[4] for r in rows)
+    rep_after = sum(r[5] - r[7] for r in rows) / sum(r[5] for r in rows)
+    better = sum(b < a for a, b in zip(ob, nb, strict=True))
+    same = sum(b == a for a, b in zip(ob, nb, strict=True))
+    print(f"  mean best: before {sum(ob) / len(ob):.4f} s, after {sum(nb) / len(nb):.4f} s; "
+          f"after better on {better}, equal on {same}, worse on {len(ob) - better - same} of "
+          f"{len(ob)} seeds")
+    print(f"  repeated asks: before {100 * rep_before:.1f} % (told again), after "
+          f"{100 * rep_after:.1f} % (duplicates, never simulated); {cache.simulated} setups "
+          f"simulated for the whole benchmark; load average {os.getloadavg()[0]:.2f} after")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", default="all", choices=("all", "throughput", "quality"))
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--sampler", default="tpe", choices=("tpe", "random"))
+    ap.add_argument("--quality-trials", type=int, default=200)
+    ap.add_argument("--seeds", type=int, default=5)
     args = ap.parse_args()
-    print(f"sweep benchmark: {args.trials} trials, {args.sampler} sampler, journal file "
-          f"storage, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} before")
-    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
-        folder = Path(tmp)
-        w1, n1, c1, q1 = measure(folder, args.sampler, args.trials, 1)
-        r1 = n1 / w1
-        print(f"  one process:        {n1} trials in {w1:7.1f} s = {r1:6.1f} trials/s "
-              f"({1e3 * c1 / n1:.0f} CPU ms a trial; waited for a core {100 * q1 / w1:.0f} % "
-              "of the time)")
-        w2, n2, c2, q2 = measure(folder, args.sampler, args.trials, 2)
-        r2 = n2 / w2
-        print(f"  two worker procs:   {n2} trials in {w2:7.1f} s = {r2:6.1f} trials/s "
-              f"({1e3 * c2 / n2:.0f} CPU ms a trial; {c2 / w2:.2f} cores busy of 2; worker 0 "
-              f"waited for a core {100 * q2 / w2:.0f} % of the time)")
-    ratio = r2 / r1
-    print(f"  ratio two/one: {ratio:.2f}x (target >= 1.6x); two workers {r2:.1f} trials/s "
-          f"(target >= 20); load average {os.getloadavg()[0]:.2f} after (other processes "
-          "compete for the cores when it is above 2)")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if args.part in ("all", "throughput"):
+        throughput(args)
+    if args.part in ("all", "quality"):
+        quality(args)
     return 0
 
 
