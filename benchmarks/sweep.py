@@ -168,27 +168,29 @@ def best_so_far(values: list[float | None]) -> list[float]:
     return out
 
 
-def sequential(ctx, n: int, cache: Cache) -> tuple[list[float | None], int]:
+def sequential(ctx, n: int, cache: Cache) -> tuple[list[float | None], list[bool], int]:
     """The loop as it was before issue 13: the study's sampler alone, a repeated setup told
-    its memoised value again (COMPLETE). Runs until ``n`` distinct setups (at most 3n asks);
-    returns each ask's feasible value (None if infeasible or a repeat) and the asks."""
+    its memoised value again (COMPLETE; in one process also what reusing a stored result
+    does). Runs until ``n`` distinct setups (at most 3n asks); returns each ask's feasible
+    value (None if infeasible), whether it was a new setup, and the asks."""
     sampler = getattr(runner, "base_sampler", runner.make_sampler)(ctx)
     st = optuna.create_study(sampler=sampler)
     obj = Objective(ctx.study, ctx.space, ctx.metric, cache.evaluate)
     memo: dict[tuple, dict] = {}
-    firsts: list[float | None] = []
+    values: list[float | None] = []
+    new: list[bool] = []
 
     def tell(trial: optuna.Trial) -> float:
         params = ctx.space.suggest(trial)
         key = setup_of(params)
-        new = key not in memo
-        if new:
+        new.append(key not in memo)
+        if new[-1]:
             memo[key] = obj.evaluate_params(params)
         r = memo[key]
         trial.set_user_attr("run", {k: v for k, v in r.items() if k != "values"})
         trial.set_constraint("limits", aggregate(r["constraints"].values()))
         ok = all(v <= 0.0 for v in r["constraints"].values()) and "error" not in r
-        firsts.append(r["values"][0] if new and ok else None)
+        values.append(r["values"][0] if ok else None)
         return r["values"][0]
 
     def stop(study, trial):
@@ -196,7 +198,7 @@ def sequential(ctx, n: int, cache: Cache) -> tuple[list[float | None], int]:
             study.stop()
 
     st.optimize(tell, n_trials=3 * n, callbacks=[stop])
-    return firsts, len(st.trials)
+    return values, new, len(st.trials)
 
 
 def product(ctx, cache: Cache) -> tuple[list[float | None], int, int]:
@@ -217,44 +219,86 @@ def product(ctx, cache: Cache) -> tuple[list[float | None], int, int]:
     return values, len(trials), dups
 
 
+def refail(ctx, n: int, cache: Cache) -> tuple[list[float | None], int] | None:
+    """The alternative without ``DistinctSampler``: the study's sampler alone, a repeated
+    setup stored FAIL as a duplicate (TPE ignores it) and asked again. None on a checkout
+    without duplicates."""
+    error = getattr(objective, "DuplicateSetupError", None)
+    if error is None:
+        return None
+    st = optuna.create_study(sampler=runner.base_sampler(ctx))
+    obj = Objective(ctx.study, ctx.space, ctx.metric, cache.evaluate)
+
+    def stop(study, trial):
+        if obj.n_simulated >= n:
+            study.stop()
+
+    st.optimize(obj, n_trials=3 * n, callbacks=[stop], catch=(error,))
+    trials = sorted(st.trials, key=lambda t: t.number)
+    return [t.values[0] if feasible(t) else None for t in trials
+            if "duplicate_of" not in t.user_attrs], len(trials)
+
+
 def quality(args: argparse.Namespace) -> None:
     n, seeds = args.quality_trials, range(args.seeds)
-    print(f"sweep quality: the space of {DEMO.name}, {n} distinct setups a seed, seeds "
-          f"{seeds.start}..{seeds.stop - 1}, one process; load average "
+    marks = sorted({max(1, n // 8), max(1, n // 4), max(1, n // 2), n})
+    print(f"sweep quality: the space, conditions and limits of {DEMO.name} "
+          f"({prepare(DEMO).space.size()} setups), {n} distinct setups a seed, seeds "
+          f"{seeds.start}..{seeds.stop - 1}, one process; best feasible value (s) after "
+          f"{', '.join(map(str, marks))} distinct setups; load average "
           f"{os.getloadavg()[0]:.2f} before")
     cache = Cache()
     objective.shake_function = lambda: cache.shake  # the cached shake margin in Objective
-    rows = []
+    names = {"before": "sequential loop as before (repeat told again)",
+             "refail": "repeat stored FAIL and asked again (no DistinctSampler)",
+             "after": "this sweep"}
+    runs: dict[str, list] = {k: [] for k in names}
     with tempfile.TemporaryDirectory(prefix="tuner-bench-q-") as tmp:
         for seed in seeds:
             ctx = prepare(DEMO, Options(trials=n, seed=seed, output=Path(tmp) / f"s{seed}",
                                         progress=False), evaluate=cache.evaluate)
             t0 = time.perf_counter()
-            old, old_asks = sequential(ctx, n, cache)
+            values, new, asks = sequential(ctx, n, cache)
+            firsts = [v for v, first in zip(values, new, strict=True) if first]
+            runs["before"].append((best_so_far(firsts), asks, asks - len(firsts), values))
             t1 = time.perf_counter()
-            new, new_asks, dups = product(ctx, cache)
+            alt = refail(ctx, n, cache)
+            if alt is not None:
+                runs["refail"].append((best_so_far(alt[0]), alt[1], alt[1] - len(alt[0]), None))
             t2 = time.perf_counter()
-            old_best, new_best = best_so_far(old), best_so_far(new)
-            rows.append((seed, old_best[-1], new_best[-1], old_best[min(n, old_asks) - 1],
-                         old_asks, new_asks, dups, len(new), t1 - t0, t2 - t1))
-    print("  seed  best after N setups (s): before  after  (after - before)  | before after "
-          "N asks | asks for N setups: before  after (duplicates)")
-    for seed, ob, nb, oa_n, oa, na, d, got, to, tn in rows:
-        short = "" if got >= n else f", only {got} setups"
-        print(f"  {seed:4d}  {ob:30.4f} {nb:7.4f}  ({1e3 * (nb - ob):+6.1f} ms)  | "
-              f"{oa_n:18.4f} | {oa:24d} {na:6d} ({d}{short})  [{to:.0f} s, {tn:.0f} s]")
-    ob = [r[1] for r in rows]
-    nb = [r[2] for r in rows]
-    rep_before = sum(r[4] - n for r in rows) / sum(r[4] for r in rows)
-    rep_after = sum(r[5] - r[7] for r in rows) / sum(r[5] for r in rows)
-    better = sum(b < a for a, b in zip(ob, nb, strict=True))
-    same = sum(b == a for a, b in zip(ob, nb, strict=True))
-    print(f"  mean best: before {sum(ob) / len(ob):.4f} s, after {sum(nb) / len(nb):.4f} s; "
-          f"after better on {better}, equal on {same}, worse on {len(ob) - better - same} of "
-          f"{len(ob)} seeds")
-    print(f"  repeated asks: before {100 * rep_before:.1f} % (told again), after "
-          f"{100 * rep_after:.1f} % (duplicates, never simulated); {cache.simulated} setups "
-          f"simulated for the whole benchmark; load average {os.getloadavg()[0]:.2f} after")
+            values, asks, dups = product(ctx, cache)
+            runs["after"].append((best_so_far(values), asks, dups, None))
+            print(f"  seed {seed}: " + "; ".join(
+                f"{k} {_at(r[-1][0], marks)} ({r[-1][1]} asks)" for k, r in runs.items() if r)
+                + f"  [{t1 - t0:.0f} + {t2 - t1:.0f} + {time.perf_counter() - t2:.0f} s]")
+    before = runs["before"]
+    for key, label in names.items():
+        rs = runs[key]
+        if not rs:
+            continue
+        mean = [sum(_best_at(r[0], m) for r in rs) / len(rs) for m in marks]
+        asks = sum(r[1] for r in rs)
+        line = (f"  {label}: mean best {' '.join(f'{v:.4f}' for v in mean)}; "
+                f"{100 * sum(r[2] for r in rs) / asks:.1f} % of {asks} asks repeated a setup")
+        if key != "before":
+            at_n = [(r[0][-1], b[0][-1]) for r, b in zip(rs, before, strict=True)]
+            line += (f"; at {n} setups better than before on {sum(a < b for a, b in at_n)}, "
+                     f"equal on {sum(a == b for a, b in at_n)}, worse on "
+                     f"{sum(a > b for a, b in at_n)} of {len(rs)} seeds")
+        print(line)
+    at_asks = [best_so_far(r[3][:n])[-1] for r in before]
+    print(f"  before, after {n} asks (the old budget, fewer setups): mean best "
+          f"{sum(at_asks) / len(at_asks):.4f}; {cache.simulated} setups simulated for the "
+          f"whole benchmark; load average {os.getloadavg()[0]:.2f} after")
+
+
+def _best_at(best: list[float], m: int) -> float:
+    """The best after ``m`` setups (after the last one of a shorter run)."""
+    return best[min(m, len(best)) - 1]
+
+
+def _at(best: list[float], marks: list[int]) -> str:
+    return " ".join(f"{_best_at(best, m):.4f}" for m in marks)
 
 
 def main() -> int:
