@@ -233,7 +233,11 @@ def refail(ctx, n: int, cache: Cache) -> tuple[list[float | None], int] | None:
         if obj.n_simulated >= n:
             study.stop()
 
-    st.optimize(obj, n_trials=3 * n, callbacks=[stop], catch=(error,))
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # each duplicate is a FAIL warning
+    try:
+        st.optimize(obj, n_trials=3 * n, callbacks=[stop], catch=(error,))
+    finally:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
     trials = sorted(st.trials, key=lambda t: t.number)
     return [t.values[0] if feasible(t) else None for t in trials
             if "duplicate_of" not in t.user_attrs], len(trials)
