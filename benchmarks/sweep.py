@@ -276,13 +276,17 @@ def quality(args: argparse.Namespace) -> None:
                 f"{k} {_at(r[-1][0], marks)} ({r[-1][1]} asks)" for k, r in runs.items() if r)
                 + f"  [{t1 - t0:.0f} + {t2 - t1:.0f} + {time.perf_counter() - t2:.0f} s]")
     before = runs["before"]
+    top = min(r[0][-1] for rs in runs.values() for r in rs)  # the best any run found
     for key, label in names.items():
         rs = runs[key]
         if not rs:
             continue
         mean = [sum(_best_at(r[0], m) for r in rs) / len(rs) for m in marks]
         asks = sum(r[1] for r in rs)
-        line = (f"  {label}: mean best {' '.join(f'{v:.4f}' for v in mean)}; "
+        hits = [next((k + 1 for k, v in enumerate(r[0]) if v <= top + 1e-4), None) for r in rs]
+        found = [h for h in hits if h is not None]
+        line = (f"  {label}: mean best {' '.join(f'{v:.4f}' for v in mean)}; {top:.4f} found "
+                f"by {len(found)} of {len(rs)} seeds, after {_mean(found)} setups on average; "
                 f"{100 * sum(r[2] for r in rs) / asks:.1f} % of {asks} asks repeated a setup")
         if key != "before":
             at_n = [(r[0][-1], b[0][-1]) for r, b in zip(rs, before, strict=True)]
@@ -294,6 +298,10 @@ def quality(args: argparse.Namespace) -> None:
     print(f"  before, after {n} asks (the old budget, fewer setups): mean best "
           f"{sum(at_asks) / len(at_asks):.4f}; {cache.simulated} setups simulated for the "
           f"whole benchmark; load average {os.getloadavg()[0]:.2f} after")
+
+
+def _mean(xs: list[int]) -> str:
+    return f"{sum(xs) / len(xs):.0f}" if xs else "-"
 
 
 def _best_at(best: list[float], m: int) -> float:

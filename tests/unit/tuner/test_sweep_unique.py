@@ -216,3 +216,14 @@ def test_two_processes_on_one_journal_never_evaluate_one_setup_twice(tmp_path):
         assert t.state == TrialState.FAIL and "run" not in t.user_attrs
         assert held[key_of(t)] == t.user_attrs[DUPLICATE_ATTR]
     assert os.path.exists(f"{out / 'journal.log'}.setups.flock")
+
+
+def test_the_setup_lock_fits_the_storage(tmp_path):
+    journal = open_storage(None, tmp_path / "j")
+    with setup_lock(journal, "s")() as lock:
+        assert lock._path == f"{tmp_path / 'j' / 'journal.log'}.setups.flock"
+    sqlite = open_storage(f"sqlite:///{tmp_path / 't.db'}", tmp_path)
+    with setup_lock(optuna.storages.get_storage(sqlite), "s")() as lock:  # as in a study
+        assert lock._path == f"{tmp_path / 't.db'}.setups.flock"
+    with setup_lock(optuna.storages.InMemoryStorage(), "s")() as lock:
+        assert lock is None
