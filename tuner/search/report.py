@@ -133,7 +133,8 @@ def counts_text(summary: dict[str, Any]) -> str:
     rest = [f"{n['n_failed']} failed"] + [f"{n[k]} {k[2:]}" for k in ("n_pruned", "n_running")
                                            if n[k]]
     if n.get("n_duplicates"):
-        rest.append(f"{n['n_duplicates']} duplicates (asked again, not simulated)")
+        k = n["n_duplicates"]
+        rest.append(f"{k} duplicate{'s' if k > 1 else ''} (asked again, not simulated)")
     return (f"{n['n_trials']} trials{new}: {n['n_complete']} complete ({', '.join(done)}), "
             + ", ".join(rest))
 

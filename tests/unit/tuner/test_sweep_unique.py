@@ -100,7 +100,7 @@ def test_reports_list_each_setup_once_and_count_duplicates_apart(tmp_path):
     assert [t.number for t in ranked(st)] == [0, 1]
     n = counts(st)
     assert (n["n_trials"], n["n_feasible"], n["n_failed"], n["n_duplicates"]) == (6, 4, 1, 1)
-    assert "1 duplicates (asked again, not simulated)" in counts_text(n)
+    assert "1 failed, 1 duplicate (asked again, not simulated)" in counts_text(n)
     summary = summarize(ctx, st, 0.0)
     assert [e["trial"] for e in summary["top"]] == [0, 1]
     assert (summary["n_setups"], summary["space_setups"], summary["exhausted"]) == (2, 9, False)
