@@ -18,7 +18,8 @@ one line naming the file and the dotted key. Sections (only ``study`` and ``spac
   starting_finger, preload_half_turns, discs ``{low, high[, step]}`` (ints);
   jet_diameter_mm ``{choices = [...], timers = [...]}`` (an ordered catalogue)
 - ``[sampler]`` kind (tpe, random, nsga2), seed, n_startup_trials, multivariate
-- ``[budget]`` trials (the total across workers and reruns), workers, top
+- ``[budget]`` trials (distinct setups to try, the total across workers and reruns; never
+  more than the space holds), workers, top
 """
 
 from __future__ import annotations
