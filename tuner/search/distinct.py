@@ -9,9 +9,9 @@ a pruned trial without intermediate values after every complete one (in the dens
 setups g(x): a good setup would repel the search) and counts it towards its startup trials.
 FAIL trials are ignored by TPE, NSGA-II and the intersection search space. So: the proposal
 of the study's sampler is checked against the setups held (``setups.py``); a held one is
-asked again (up to ``RETRIES`` times: TPE draws fresh candidates each time), then replaced
-by the nearest free setup on the grid (normalised steps, ties at random), which is where TPE
-wanted to look. Only a race between workers (both proposing one setup at once) or an
+asked again (``RETRIES`` times: TPE draws fresh candidates each time), then replaced by the
+nearest free setup on the grid (normalised steps, ties at random), which is where TPE wanted
+to look. Only a race between workers (both proposing one setup at once) or an
 exhausted space makes a duplicate trial; the objective then stores it FAIL with
 ``duplicate_of``, which the samplers ignore.
 
@@ -35,7 +35,9 @@ from optuna.trial import FrozenTrial, TrialState
 from .setups import Key, Setups, grid_index, grid_key, grid_value
 from .space import Space
 
-RETRIES = 3  # asks of the study's sampler after a held proposal, before the nearest free one
+RETRIES = 1  # asks of the study's sampler after a held proposal, before the nearest free one
+# (benchmarks/sweep.py, demo space, 20 seeds: 0, 1 and 3 retries reach the best setup found
+# in 128, 119 and 126 distinct setups on average, the old loop in 139; all within seed noise)
 
 
 class DistinctSampler(BaseSampler):
