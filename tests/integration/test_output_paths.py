@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[2]
 REF01 = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
 STUDY = ROOT / "studies" / "demo.toml"
 JOB = ROOT / "studies" / "reference_weekend.batch.toml"
-MAX_S = 6.0  # the CLI's import is ~1 s; the work (a simulation, a fit, a sweep) is far longer
+MAX_S = 30.0  # no output is the test of "before the work"; this bound only catches a
+#              refusal after a whole fit or sweep (tens of seconds on a loaded 2-core CI)
 
 
 def tuner(*args: str) -> tuple[subprocess.CompletedProcess, float]:

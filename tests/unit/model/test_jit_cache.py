@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -195,8 +196,14 @@ def test_no_compiler_is_one_error(cache, tmp_path, monkeypatch, setting):
 
 def test_compiler_stopped_by_ctrl_c_is_the_interrupt(cache, monkeypatch):
     monkeypatch.setenv("CC", "sh -c 'kill -INT $$'")
-    with pytest.raises(KeyboardInterrupt):
-        jit_cache.load([toy()])
+    # a handler here, so the compiler does not inherit an ignored SIGINT (an ignored
+    # disposition survives exec: seen in a full suite run, the compiler then exits 0)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            jit_cache.load([toy()])
+    finally:
+        signal.signal(signal.SIGINT, old)
     assert not list(cache.glob(".build-*"))
 
 
