@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-TEST_WORKERS ?= 2  # pytest-xdist processes; whole test files per process (fixtures built once)
+TEST_WORKERS ?= 2  # pytest-xdist processes (an idle one takes tests from the busy one)
 
 .PHONY: demo test lint bench report clean
 
@@ -22,7 +22,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check .
-	bash tests/services/run_with_services.sh $(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadfile
+	bash tests/services/run_with_services.sh $(PY) -m pytest tests -n $(TEST_WORKERS) --dist worksteal
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
