@@ -345,10 +345,9 @@ def run(ctx: Context) -> RunResult:
     n_workers = max(1, min(ctx.n_workers, remaining)) if remaining else 1
     share = shares(remaining, n_workers)
     procs: list[mp.process.BaseProcess] = []
-    # every worker is a child process and this one only watches: CasADi compiles the model
-    # with ``system()``, which ignores SIGINT in the calling process (the signal is lost), so
-    # a process that compiles cannot be stopped by Ctrl-C; this one never compiles, passes a
-    # Ctrl-C on, and kills a worker that does not stop (``_stopped``)
+    # every worker is a child process and this one only watches: it never compiles or
+    # simulates, passes a Ctrl-C on, and kills a worker that does not stop (``_stopped``),
+    # compiler and all (a worker's process group)
     in_process = ctx.evaluate is not None
     if in_process and n_workers > 1:
         raise UserError("a custom evaluation runs in one process only (workers = 1)")
