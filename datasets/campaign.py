@@ -71,8 +71,8 @@ def draw_truth(rng: np.random.Generator, base_car: dict, base_setup: dict) -> tu
     mult = car["engine"]["multiplier"]
     # the tune's own nodes, 0.3-0.6 s apart at random times (on no grid a fit's table
     # uses): a shape the fit's table can only approximate
-    gaps = rng.uniform(0.3, 0.6, 16)
-    t_true = [0.0, *np.round(np.cumsum(gaps)[np.cumsum(gaps) < 4.8], 3).tolist(), 10.0]
+    nodes = np.cumsum(rng.uniform(0.3, 0.6, 16))
+    t_true = [0.0, *np.round(nodes[nodes < 4.8], 3).tolist(), 10.0]
     base = np.interp(t_true, mult["time_s"], mult["factor"])
     wobble = np.exp(np.cumsum(rng.normal(0.0, 0.012, len(t_true))))
     wobble *= float(np.exp(rng.normal(0.0, 0.03))) / wobble[0]

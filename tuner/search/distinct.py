@@ -47,6 +47,7 @@ class DistinctSampler(BaseSampler):
         self.base = base
         self.dists = space.distributions()
         self.size = space.size()
+        self.sizes = {n: len(space.grid_values(n)) for n in self.dists}
         self.setups = Setups(self.dists)
         self._rng = random.Random(seed)
         self.n_retried = 0  # proposals asked again (this process)
@@ -107,8 +108,7 @@ class DistinctSampler(BaseSampler):
         """The free setup nearest to ``params`` (a step of a parameter with n values costs
         1/(n-1): the unit cube TPE works in); Dijkstra over the grid, ties at random."""
         names = sorted(self.dists)
-        sizes = [int(round((self.dists[n].high - self.dists[n].low) / self.dists[n].step)) + 1
-                 for n in names]
+        sizes = [self.sizes[n] for n in names]
         cost = [1.0 / (s - 1) if s > 1 else 0.0 for s in sizes]
         start = tuple(grid_index(params[n], self.dists[n]) for n in names)
         taken = {tuple(i for _, i in key) for key in held}

@@ -205,7 +205,7 @@ class Budget:
     def __init__(self, ctx: Context, objective: Objective, share: int):
         self.ctx, self.objective, self.share = ctx, objective, share
         self.size = ctx.space.size()
-        self.setups = Setups(ctx.space.names())
+        self.setups = objective.setups  # one cache of the setups' keys per process
 
     def __call__(self, st: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
         if self.objective.n_simulated >= self.share:

@@ -4,6 +4,7 @@ the engine surge, looked for up to the sure driveshaft motion, still finds the h
 
 from __future__ import annotations
 
+import sys
 import tomllib
 from pathlib import Path
 
@@ -16,7 +17,12 @@ ROOT = Path(__file__).resolve().parents[3]
 REF01 = ROOT / "datasets" / "runs" / "ref01_santa_pod_baseline.csv"
 TRUTH = ROOT / "datasets" / "truth" / "runs.toml"
 RPM = np.pi / 30.0
-SHAFT_NOISE_RPM, ENGINE_NOISE_RPM = 40.0, 62.5  # the generator's logger noise
+sys.path.insert(0, str(ROOT / "datasets"))
+import make_reference_runs as gen  # noqa: E402  (the generator's logger noise)
+
+NOISE_RPM = {c[1]: c[5] for c in gen.COLUMNS}
+SHAFT_NOISE_RPM = NOISE_RPM["driveshaft_speed_rad_s"]
+ENGINE_NOISE_RPM = NOISE_RPM["engine_speed_rad_s"]
 
 
 def _draws(n: int):
