@@ -14,7 +14,8 @@ same residuals, priors and bounds:
 Reported per method: convergence rate, noise-floor rate (every channel's RMS at most 1.3x the
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are
 not scored: the truth's tune has nodes between the fit's), median |z|, worst timer error,
-wall time, and the ratio of wall times where both reach the same cost (within 1 %).
+worst error of what the log shows of the timers (the mean of each group of timers fired
+between the same two true finger releases: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times where both reach the same cost (within 1 %).
 
     .venv/bin/python benchmarks/identify_campaign.py [-n 20] [--seed 2026] [--json]
 """
@@ -38,7 +39,7 @@ import make_reference_runs as ref  # noqa: E402
 
 import model  # noqa: E402
 from tuner.identify import covariance as cov_mod  # noqa: E402
-from tuner.identify import polish, problem, shooting  # noqa: E402
+from tuner.identify import polish, problem, shooting, timers_seen  # noqa: E402
 from tuner.identify.fit import fit, refine_multiplier, run_params  # noqa: E402
 from tuner.runs import load_run  # noqa: E402
 
@@ -60,10 +61,17 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms):
     z = (values - tv) / np.where(stderr > 0, stderr, np.nan)
     tim = [k for k, f in enumerate(free) if f.group == "timers"]
     floor = all(v <= 1.3 * INJECTED[c] for c, v in rms.items() if c in INJECTED)
+    # what the log can show of the timers: the mean of each group fired between the same two
+    # true finger releases (tuner/identify/timers_seen.py); a group after the last: nothing
+    gs = timers_seen.groups([f.name for f in free], tv, np.zeros((len(free), len(free))),
+                            {None: campaign.true_releases_s(cr)})
+    seen = [abs(np.mean(values[list(g.params)] - tv[list(g.params)])) for g in gs if g.seen]
     return {"coverage": float(inside[keep].mean()), "n_scored": int(keep.sum()),
             "median_abs_z": float(np.nanmedian(np.abs(z[keep]))),
             "worst_timer_ms": float(np.max(np.abs(values[tim] - tv[tim])) * 1e3)
             if tim else float("nan"),
+            "worst_seen_timer_ms": float(max(seen) * 1e3) if seen else float("nan"),
+            "timer_groups": [list(g.numbers) for g in gs],
             "noise_floor": bool(floor),
             "rms_over_noise": {c: v / INJECTED[c] for c, v in rms.items() if c in INJECTED}}
 
@@ -123,6 +131,8 @@ def summary(rows: list[dict]) -> dict:
             "median_abs_z": float(np.median([r["median_abs_z"] for r in ok])) if ok else None,
             "worst_timer_le_10ms": sum(r.get("worst_timer_ms", 1e9) <= 10.0 for r in rows)
             / len(rows),
+            "worst_seen_timer_le_10ms": sum(r.get("worst_seen_timer_ms", 1e9) <= 10.0
+                                            for r in rows) / len(rows),
             "median_wall_s": float(np.median([r["wall_s"] for r in rows]))}
 
 
@@ -137,7 +147,7 @@ def main() -> int:
         runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
         rows = {"product": [], "peer": []}
         print(f"{'run':7s} {'what':22s} | {'method':8s} {'ok':3s} {'cost':>8s} {'s':>6s} "
-              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} floor")
+              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} floor  timer groups")
         for cr in runs:
             methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
             for label, fn in methods:
@@ -147,7 +157,9 @@ def main() -> int:
                 print(f"{cr.name:7s} {cr.notes:22s} | {label:8s} {ok:3s} {r['cost']:8.1f}"
                       f" {r['wall_s']:6.1f} {r.get('coverage', np.nan):5.2f}"
                       f" {r.get('median_abs_z', np.nan):5.2f}"
-                      f" {r.get('worst_timer_ms', np.nan):8.1f} {r.get('noise_floor', False)}",
+                      f" {r.get('worst_timer_ms', np.nan):8.1f}"
+                      f" {r.get('worst_seen_timer_ms', np.nan):7.1f}"
+                      f" {r.get('noise_floor', False)!s:5s}  {r.get('timer_groups', '')}",
                       flush=True)
     out = {k: summary(v) for k, v in rows.items() if v}
     same = [(p["wall_s"], q["wall_s"])

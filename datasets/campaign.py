@@ -157,6 +157,16 @@ def make_campaign(n: int, out: Path, seed: int = 2026, max_slip: float = 0.3
     return runs
 
 
+def true_releases_s(run: CampaignRun) -> list[float]:
+    """The finger releases of the true run (switched model): the only moments at which the
+    log shows the cannon's bleed, hence what its timers can be fitted from."""
+    from tuner.identify.timers_seen import release_times_s
+
+    ps = model.ParameterSet.from_docs(run.truth_car, run.truth_setup, run.track)
+    d = model.simulate(ps, "switched", t_end_s=ref.SIM_S, rate_hz=1000.0).data
+    return release_times_s(d["time_s"].to_numpy(), d["fingers_free"].to_numpy())
+
+
 def true_value(run: CampaignRun, prior: model.ParameterSet, free) -> float:
     """The truth of one fitted parameter (``tuner.identify.problem.FreeParam``) in the unit
     of ``FitResult.values``: factors (grouped parameters) against the fit's prior (the car

@@ -15,8 +15,9 @@ import model
 from model.params import write_toml
 from tuner.errors import SolverError
 
+from . import timers_seen
 from .covariance import Covariance, inseparable
-from .problem import Problem
+from .problem import TIMER_SCALE_S, Problem
 from .solve import Solution
 from .transcription import outputs_at
 
@@ -277,6 +278,11 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
         if pairs:
             warnings.append("strongly correlated (|r| > 0.95): "
                             + "; ".join(f"{a} ~ {b}" for a, b in pairs[:10]))
+        rel = {r.name: timers_seen.release_times_s(r.fitted["time_s"],
+                                                   r.fitted["fingers_free"]) for r in runs}
+        rel[None] = next(iter(rel.values()), [])
+        cov_s = cov.cov_z * TIMER_SCALE_S**2  # seconds^2 on the timers' rows (lin, 0.1 s/z)
+        warnings += timers_seen.sentences(timers_seen.groups(names, values, cov_s, rel))
     if not sol.success:
         warnings.insert(0, f"NOT CONVERGED: {sol.status}")
     return FitResult(sol.status, sol.success, [f.name for f in prob.free], values, stderr,

@@ -1,0 +1,111 @@
+"""What a run can tell about the timers: the bleed only shows when a finger lets go.
+
+In the seed's cannon (eqs 13-17) a jet's bleed moves the bearing, and the bearing changes the
+loads only at the finger releases (eqs 1-12: a finger's load sits on the cannon until its
+release, on the pack after it). A logged run therefore measures the bled volume at each
+release, nothing in between: timers that fire between the same two releases show only as
+their combined bleed (equal jets: their mean time), and a timer that fires after the last
+release in the window does not show at all. This module groups the fitted timers by the
+releases of the fitted run and says so in words.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+_TIMER = re.compile(r"(?:(?P<run>.+):)?setup\.timers\.fire_s\[(?P<k>\d+)\]$")
+EVENT_MERGE_S = 0.02  # releases closer than this are one event (a group of fingers at once)
+
+
+@dataclass(frozen=True)
+class TimerGroup:
+    """Timers (indices into the fit's parameters) fired between two finger releases."""
+
+    run: str | None
+    params: tuple[int, ...]  # indices into FitResult.names
+    numbers: tuple[int, ...]  # timer numbers as the crew counts them (1-based)
+    after_s: float | None  # the release before them (None: before the first)
+    before_s: float | None  # the release after them (None: after the last: unseen)
+    mean_se_s: float  # standard error of the group's mean fire time
+    each_se_s: float  # the largest standard error of one of them
+
+    @property
+    def seen(self) -> bool:
+        return self.before_s is not None
+
+
+def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray) -> list[float]:
+    """Times at which the count of released fingers crosses each half-integer, merged into
+    events (fingers that let go together)."""
+    t = np.asarray(time_s, float)
+    f = np.asarray(fingers_free, float)
+    out: list[float] = []
+    for level in np.arange(0.5, max(float(np.nanmax(f)), 0.0) + 0.5, 1.0):
+        above = np.flatnonzero(f >= level)
+        if above.size == 0 or above[0] == 0:
+            continue
+        k = above[0]
+        tc = t[k - 1] + (level - f[k - 1]) * (t[k] - t[k - 1]) / (f[k] - f[k - 1])
+        if not out or tc - out[-1] > EVENT_MERGE_S:
+            out.append(float(tc))
+    return out
+
+
+def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
+           releases: dict[str | None, list[float]]) -> list[TimerGroup]:
+    """The fitted timers (``names``/``values``, ``cov`` their covariance in s^2 over all
+    parameters) grouped per run by the release events of that run."""
+    by_run: dict[str | None, list[tuple[int, int]]] = {}
+    for i, n in enumerate(names):
+        m = _TIMER.match(n)
+        if m:
+            by_run.setdefault(m["run"], []).append((i, int(m["k"])))
+    out = []
+    for run, members in by_run.items():
+        ev = sorted(releases.get(run, releases.get(None, [])))
+        bounds = [None, *ev, None]
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            idx = [(i, k) for i, k in members
+                   if (lo is None or values[i] >= lo) and (hi is None or values[i] < hi)]
+            if not idx:
+                continue
+            ii = np.array([i for i, _ in idx])
+            block = cov[np.ix_(ii, ii)]
+            w = np.full(len(ii), 1.0 / len(ii))
+            out.append(TimerGroup(run, tuple(int(i) for i in ii), tuple(k for _, k in idx),
+                                  lo, hi, float(np.sqrt(max(w @ block @ w, 0.0))),
+                                  float(np.sqrt(np.max(np.diag(block))))))
+    return out
+
+
+def _list(numbers: tuple[int, ...]) -> str:
+    s = [str(k) for k in numbers]
+    return s[0] if len(s) == 1 else ", ".join(s[:-1]) + " and " + s[-1]
+
+
+def sentences(gs: list[TimerGroup]) -> list[str]:
+    """Warnings for the groups a crew chief must not read timer by timer."""
+    out = []
+    for g in gs:
+        tag = f"run {g.run}: " if g.run else ""
+        where = ("before the first finger lets go" if g.after_s is None else
+                 f"between the finger releases at {g.after_s:.2f} s and "
+                 f"{g.before_s:.2f} s" if g.before_s is not None else "")
+        if not g.seen:
+            first = g.after_s if g.after_s is not None else float("nan")
+            out.append(f"{tag}timer{'s' if len(g.numbers) > 1 else ''} {_list(g.numbers)} "
+                       f"fire{'' if len(g.numbers) > 1 else 's'} after the last finger "
+                       f"release in the window ({first:.2f} s): the run does not see "
+                       f"{'them' if len(g.numbers) > 1 else 'it'}, the value is the sheet's "
+                       f"(+-{g.each_se_s * 1e3:.0f} ms)")
+        elif len(g.numbers) > 1:
+            every = "both" if len(g.numbers) == 2 else "all"
+            out.append(f"{tag}timers {_list(g.numbers)} {every} fire {where}"
+                       f"{f' ({g.before_s:.2f} s)' if g.after_s is None else ''}: the run "
+                       f"sees only their combined bleed (their mean time +-"
+                       f"{g.mean_se_s * 1e3:.1f} ms), not each one; the split between them "
+                       f"stays near the sheet's (+-{g.each_se_s * 1e3:.0f} ms each)")
+    return out
