@@ -14,8 +14,10 @@ same residuals, priors and bounds:
 Reported per method: convergence rate, noise-floor rate (every channel's RMS at most 1.3x the
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are
 not scored: the truth's tune has nodes between the fit's), median |z|, worst timer error,
-worst error of what the log shows of the timers (the mean of each group of timers fired
-between the same two true finger releases: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times where both reach the same cost (within 1 %).
+worst error of what the log can show of the timers (the best-known weighted mean of each
+group of timers fired between the same two true finger releases, weights from the fit's own
+covariance: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times
+where both reach the same cost (within 1 %).
 
     .venv/bin/python benchmarks/identify_campaign.py [-n 20] [--seed 2026] [--json]
 """
@@ -54,7 +56,7 @@ def scored(free) -> bool:
     return free.group != "engine_multiplier"
 
 
-def score(cr, prior_ps, free, values, stderr, lo, hi, rms):
+def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr):
     tv = np.array([campaign.true_value(cr, prior_ps, f) for f in free])
     keep = np.array([scored(f) for f in free])
     inside = (lo <= tv) & (tv <= hi)
@@ -63,9 +65,11 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms):
     floor = all(v <= 1.3 * INJECTED[c] for c, v in rms.items() if c in INJECTED)
     # what the log can show of the timers: the mean of each group fired between the same two
     # true finger releases (tuner/identify/timers_seen.py); a group after the last: nothing
-    gs = timers_seen.groups([f.name for f in free], tv, np.zeros((len(free), len(free))),
+    cov = np.asarray(corr, float) * np.outer(stderr, stderr)
+    gs = timers_seen.groups([f.name for f in free], tv, cov,
                             {None: campaign.true_releases_s(cr)})
-    seen = [abs(np.mean(values[list(g.params)] - tv[list(g.params)])) for g in gs if g.seen]
+    seen = [abs(np.dot(g.weights, values[list(g.params)] - tv[list(g.params)]))
+            for g in gs if g.seen]
     return {"coverage": float(inside[keep].mean()), "n_scored": int(keep.sum()),
             "median_abs_z": float(np.nanmedian(np.abs(z[keep]))),
             "worst_timer_ms": float(np.max(np.abs(values[tim] - tv[tim])) * 1e3)
@@ -86,7 +90,7 @@ def product(cr):
     if res.success:
         lo, hi = res.interval95()
         out.update(score(cr, res.problem.runs[0].data.ps, res.problem.free, res.values,
-                         res.stderr, lo, hi, res.runs[0].rms))
+                         res.stderr, lo, hi, res.runs[0].rms, res.corr))
     return out
 
 
@@ -116,7 +120,7 @@ def peer(cr, max_iter: int = 60):
         r_d = R[: prob.n_data]
         rms = {c: float(np.sqrt(np.mean(r_d[rn.obs_idx % nch == k] ** 2)) * d.sigma[k])
                for k, c in enumerate(d.channels)}
-        out.update(score(cr, ps, prob.free, values, stderr, lo, hi, rms))
+        out.update(score(cr, ps, prob.free, values, stderr, lo, hi, rms, cov.corr))
     out["wall_s"] = time.perf_counter() - t0
     return out
 

@@ -136,6 +136,15 @@ def test_timers_the_run_cannot_see_are_named(ref01):
     assert "setup.timers.fire_s[1]" in weak and "setup.timers.fire_s[2]" in weak, res.warnings
     i = res.names.index("setup.timers.fire_s[1]")
     assert res.stderr[i] > 0.5 * res.prior_sd[i]
+    # ... and says why, in words: both fire before the first finger lets go, so the run
+    # shows their combined bleed (the mean is pinned, each one is not)
+    pair = next((w for w in res.warnings if w.startswith("timers 1 and 2 both fire before "
+                                                         "the first finger lets go")), "")
+    assert "combined bleed" in pair, res.warnings
+    j = res.names.index("setup.timers.fire_s[2]")
+    c = res.corr[i, j] * res.stderr[i] * res.stderr[j]
+    mean_se = 0.5 * np.sqrt(res.stderr[i] ** 2 + res.stderr[j] ** 2 + 2.0 * c)
+    assert mean_se < 0.25 * min(res.stderr[i], res.stderr[j])
 
 
 # prediction of a run the fit has not seen -----------------------------------------------------

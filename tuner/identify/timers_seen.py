@@ -29,7 +29,8 @@ class TimerGroup:
     numbers: tuple[int, ...]  # timer numbers as the crew counts them (1-based)
     after_s: float | None  # the release before them (None: before the first)
     before_s: float | None  # the release after them (None: after the last: unseen)
-    mean_se_s: float  # standard error of the group's mean fire time
+    weights: tuple[float, ...]  # the best-known weighted mean time (weights sum to 1)
+    mean_se_s: float  # standard error of that weighted mean
     each_se_s: float  # the largest standard error of one of them
 
     @property
@@ -54,6 +55,17 @@ def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray) -> list[float]
     return out
 
 
+def best_weights(block: np.ndarray) -> np.ndarray:
+    """Weights (summing to 1) of the least-uncertain weighted mean of timers with covariance
+    ``block``: C^-1 1 / (1' C^-1 1). Equal jets before a release: about equal weights; in
+    general the bleed each jet adds (its area and the cannon pressure when it opens)."""
+    n = block.shape[0]
+    if n == 1 or not np.all(np.isfinite(block)) or not np.any(block):
+        return np.full(n, 1.0 / n)
+    a = np.linalg.pinv(block) @ np.ones(n)
+    return a / a.sum() if abs(a.sum()) > 0 else np.full(n, 1.0 / n)
+
+
 def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
            releases: dict[str | None, list[float]]) -> list[TimerGroup]:
     """The fitted timers (``names``/``values``, ``cov`` their covariance in s^2 over all
@@ -74,9 +86,10 @@ def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
                 continue
             ii = np.array([i for i, _ in idx])
             block = cov[np.ix_(ii, ii)]
-            w = np.full(len(ii), 1.0 / len(ii))
+            w = best_weights(block)
             out.append(TimerGroup(run, tuple(int(i) for i in ii), tuple(k for _, k in idx),
-                                  lo, hi, float(np.sqrt(max(w @ block @ w, 0.0))),
+                                  lo, hi, tuple(float(x) for x in w),
+                                  float(np.sqrt(max(w @ block @ w, 0.0))),
                                   float(np.sqrt(np.max(np.diag(block))))))
     return out
 
@@ -105,7 +118,7 @@ def sentences(gs: list[TimerGroup]) -> list[str]:
             every = "both" if len(g.numbers) == 2 else "all"
             out.append(f"{tag}timers {_list(g.numbers)} {every} fire {where}"
                        f"{f' ({g.before_s:.2f} s)' if g.after_s is None else ''}: the run "
-                       f"sees only their combined bleed (their mean time +-"
+                       f"sees only their combined bleed (a weighted mean time, +-"
                        f"{g.mean_se_s * 1e3:.1f} ms), not each one; the split between them "
                        f"stays near the sheet's (+-{g.each_se_s * 1e3:.0f} ms each)")
     return out

@@ -37,6 +37,7 @@ def test_groups_follow_the_releases_and_the_mean_is_what_is_known():
     first = gs[0]
     assert first.after_s is None and first.before_s == 0.93 and first.seen
     assert first.mean_se_s < 0.1 * first.each_se_s  # anti-correlated: the mean is pinned
+    assert np.allclose(first.weights, [0.5, 0.5])
     assert not gs[-1].seen  # fires after the last release
     text = ts.sentences(gs)
     assert len(text) == 3  # the two pairs and the unseen one; a lone seen timer says nothing
@@ -60,3 +61,9 @@ def test_runs_of_a_joint_fit_are_grouped_by_their_own_releases():
     assert [(g.run, g.numbers) for g in gs] == [("a", (1, 2)), ("b", (1,)), ("b", (2,))]
     text = ts.sentences(gs)
     assert len(text) == 1 and text[0].startswith("run a: timers 1 and 2")
+
+
+def test_best_weights_lean_on_the_better_known_timer():
+    w = ts.best_weights(np.diag([1.0, 4.0]))
+    assert np.allclose(w, [0.8, 0.2])
+    assert np.allclose(ts.best_weights(np.zeros((2, 2))), [0.5, 0.5])
