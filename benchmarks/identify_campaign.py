@@ -86,7 +86,7 @@ def product(cr):
     res = fit([run], RECIPE, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=None)
     wall = time.perf_counter() - t0
     out = {"success": bool(res.success), "cost": float(res.cost), "wall_s": wall,
-           "method": res.method}
+           "method": res.method, "launch_left_out": res.launch_fitted is False}
     if res.success:
         lo, hi = res.interval95()
         out.update(score(cr, res.problem.runs[0].data.ps, res.problem.free, res.values,
@@ -137,7 +137,9 @@ def summary(rows: list[dict]) -> dict:
             / len(rows),
             "worst_seen_timer_le_10ms": sum(r.get("worst_seen_timer_ms", 1e9) <= 10.0
                                             for r in rows) / len(rows),
-            "median_wall_s": float(np.median([r["wall_s"] for r in rows]))}
+            "median_wall_s": float(np.median([r["wall_s"] for r in rows])),
+            # runs whose launch the fit left out (and said so): their floor is of the rest
+            "launch_left_out": sum(r.get("launch_left_out", False) for r in rows)}
 
 
 def main() -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -73,6 +74,35 @@ def smoke_diagnosis(prob: problem.Problem) -> list[str]:
 
 
 SHOOTING_MAX_ITER = 60
+# The launch joins last: the first LAUNCH_LAST_S after the hit (the driveline rings there)
+# is left out of every collocation stage, then added by Levenberg-Marquardt on the simulated
+# model from the fit of the rest. Fitted from the prior with the launch in, a ringing out of
+# phase twisted the clutch table into a basin at 3.9x the cost (2 of the first 8 campaign
+# runs; camp05 reaches the noise floor this way) [ours, benchmarks/identify_campaign.py]
+LAUNCH_LAST_S = 0.2
+# ... unless the model cannot follow it (a channel's RMS over the launch above this many
+# sigmas once refined with it: ringing out of phase pulls the friction table off the rest's
+# optimum, on camp02 to 3x the truth at the cells the rest hardly sees) or adding it spoils
+# the rest: then the fit of the rest is kept, and said so [ours]
+LAUNCH_MISFIT_SIGMA = 3.0
+LAUNCH_SPOIL_FACTOR = 1.3
+
+
+def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
+    """The largest RMS over sigma of one channel of one run in the launch, and its name."""
+    worst, name = 0.0, ""
+    for rn in prob.runs:
+        d = rn.data
+        nch = len(d.channels)
+        r = R[rn.r_start: rn.r_start + len(rn.obs_idx)]
+        t = d.t_s[rn.obs_idx // nch]
+        for k, c in enumerate(d.channels):
+            m = (rn.obs_idx % nch == k) & (t < LAUNCH_LAST_S)
+            if m.sum() >= 3:
+                v = float(np.sqrt(np.mean(r[m] ** 2)))
+                if v > worst:
+                    worst, name = v, f"{d.name} {c}"
+    return worst, name
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
 
@@ -200,8 +230,70 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
               max_rate_hz=max_rate_hz, homotopy=homotopy, max_iter=max_iter,
               prior_scale=prior_scale, with_covariance=with_covariance, smooth_sd=smooth_sd,
               polish=polish, shooting=shooting, log=log)
-    res = _solve(runs, params, None, **kw)
+    lo = min(win(r)[0] for r in runs)
+    if lo < LAUNCH_LAST_S and all(win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
+        def late(r):
+            a, b = win(r)
+            return (max(a, LAUNCH_LAST_S), b)
+
+        res = _solve(runs, params, None, **{**kw, "win": late})
+        if res.success and polish:
+            res = _add_launch(runs, params, res, **kw)
+    else:
+        res = _solve(runs, params, None, **kw)
     res.wall_s = time.perf_counter() - t0
+    return res
+
+
+def _add_launch(runs, params, late: FitResult, *, groups, win, sigma, channels,
+                intervals_per_s, degree, hessian, max_rate_hz, max_iter, prior_scale,
+                with_covariance, smooth_sd, log, **_) -> FitResult:
+    """``late`` (a converged fit without the launch) refined on the whole window by
+    Levenberg-Marquardt on the simulated model; kept without the launch, with a warning,
+    when the launch cannot be added without spoiling the fit of the rest."""
+    t0 = time.perf_counter()
+    ds = [problem.run_data(r, ps, win(r), sigma, channels, max_rate_hz)
+          for r, ps in zip(runs, params, strict=True)]
+    prob = problem.build(ds, groups, intervals_per_s=intervals_per_s, degree=degree,
+                         prior_scale=prior_scale, smooth_sd=smooth_sd)
+    target = problem.sharpness_vector(model.Sharpness())
+    fin = shooting_mod.shoot(prob, late.z, target, coarse_first=False,
+                             max_iter=min(max_iter, SHOOTING_MAX_ITER))
+    fin.label = "the launch added (sensitivity LM)"
+    if log:
+        log(fin.line())
+    rest = polish_mod.simulate(late.problem, fin.z, target) if fin.converged else None
+    rest_cost = 0.5 * float(rest[0] @ rest[0]) if rest is not None else np.inf
+    full = polish_mod.simulate(prob, fin.z, target) if fin.converged else None
+    misfit, where = _launch_misfit(prob, full[0]) if full is not None else (np.inf, "")
+    sol_late = late.solution
+    lo = min(win(r)[0] for r in runs)
+    why = ("refined with it, the fit did not converge" if not np.isfinite(rest_cost) else
+           f"the model misses it by {misfit:.1f} sigma RMS ({where})"
+           if misfit > LAUNCH_MISFIT_SIGMA else
+           f"with it the rest of the run fits {rest_cost / late.cost:.1f}x worse"
+           if rest_cost > LAUNCH_SPOIL_FACTOR * late.cost + 10.0 else "")
+    if why:
+        if log:
+            log(f"  the launch is left out: {why}")
+        late.warnings.append(
+            f"the launch ({lo:.2f}-{LAUNCH_LAST_S:.2f} s after the hit) is not fitted: {why} "
+            f"(the model does not follow this launch at the fitted car, e.g. driveline "
+            f"ringing out of phase); the values fit the rest of the run")
+        late.launch_fitted = False
+        return late
+    sol = copy.copy(sol_late)
+    if sol.fallback is not None:  # single shooting fitted the rest: it goes on with the launch
+        sol.fallback = fin
+    sol.w, sol.polish, sol.sharp = fin.w, fin, target
+    cov = None
+    if with_covariance:
+        R = _residuals_at(prob, sol)
+        cov = cov_mod.covariance(prob, sol.w, sol.sharp, J=fin.J, R=R)
+    res = make_result(prob, sol, cov, late.wall_s + time.perf_counter() - t0, hessian)
+    res.method = f"{late.method}; the launch added last"
+    res.problem, res.solution, res.launch_fitted = prob, sol, True
+    res.timing = {**late.timing, "launch_s": time.perf_counter() - t0}
     return res
 
 
@@ -287,6 +379,7 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
             f"{slip:.2f}): the fit holds the smooth model on an unstable edge, such as the "
             f"onset of tyre smoke; free fewer groups or start from a car closer to the run"))
     res.problem = prob  # for diagnostics and the validation helpers
+    res.solution = sol
     res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": (
         pol.wall_s if pol else 0.0), "ipopt_s": sum(
         s.wall_s for s in sol.stages), "covariance_s": t3 - t2,

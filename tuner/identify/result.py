@@ -94,6 +94,7 @@ class FitResult:
     cost_collocation: float = float("nan")  # the collocation optimum's own cost
     polished: bool = False  # cost, values and residuals are of the simulated model
     method: str = "collocation"  # which solver produced the result
+    launch_fitted: bool | None = None  # None: no launch in the window, False: left out
 
     @property
     def params(self) -> dict[str, float]:
@@ -136,8 +137,7 @@ class FitResult:
         return {"status": self.status, "success": self.success, "params": self.params,
                 "stderr": self.stderrs, "rms": self.rms(), "cost": self.cost,
                 "cost_collocation": self.cost_collocation, "polished": self.polished,
-                "method": self.method,
-
+                "method": self.method, "launch_fitted": self.launch_fitted,
                 "iterations": self.iterations, "wall_s": self.wall_s,
                 "hessian": self.hessian, "warnings": self.warnings,
                 "stages": [s.__dict__ for s in self.stages],
