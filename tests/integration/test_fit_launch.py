@@ -11,16 +11,24 @@ import model
 from tuner.identify import fit as fit_mod
 from tuner.identify.fit import fit
 from tuner.identify.problem import DEFAULT_SIGMA
-from tuner.identify.synthetic import perturbed_truth, synthetic_run
+from tuner.identify.synthetic import synthetic_run
 
 GROUPS = "clutch_mu,aero"
-T_END_S = 3.0
+T_END_S = 2.6
+KW = dict(skip_start_s=0.05, max_rate_hz=50.0, log=None)
+
+
+def _truth(prior: model.ParameterSet) -> model.ParameterSet:
+    """A car that differs from the default only in what GROUPS free: the friction table
+    x0.95 and the drag 0.75 (as tuner.identify.synthetic.perturbed_truth)."""
+    mu = [[v * 0.95 for v in row] for row in prior.car["clutch"]["mu"]["value"]]
+    return prior.set("car.aero.drag_coefficient", 0.75).set("car.clutch.mu.value", mu)
 
 
 @pytest.fixture(scope="module")
 def runs():
     prior = model.ParameterSet.load()
-    truth = perturbed_truth(prior)
+    truth = _truth(prior)
     clean = synthetic_run(truth, t_end_s=T_END_S, noise_seed=7, name="clean")
     rung = synthetic_run(truth, t_end_s=T_END_S, noise_seed=7, name="rung")
     t = rung.data["time_s"].to_numpy()
@@ -35,7 +43,7 @@ def runs():
 
 def test_a_launch_the_model_follows_is_fitted(runs):
     clean, _ = runs
-    res = fit([clean], GROUPS, skip_start_s=0.05, log=None)
+    res = fit([clean], GROUPS, **KW)
     assert res.success, res.status
     assert res.launch_fitted is True
     assert "the launch added last" in res.method
@@ -45,13 +53,13 @@ def test_a_launch_the_model_follows_is_fitted(runs):
 
 def test_a_launch_the_model_cannot_follow_is_left_out_and_said(runs):
     clean, rung = runs
-    res = fit([rung], GROUPS, skip_start_s=0.05, log=None)
+    res = fit([rung], GROUPS, **KW)
     assert res.success, res.status
     assert res.launch_fitted is False
     warn = next((w for w in res.warnings if w.startswith("the launch")), "")
     assert "rung accel_m_s2" in warn and "not fitted" in warn, res.warnings
     # what is reported fits the rest: the same values as a fit that never saw the launch
-    rest = fit([clean], GROUPS, skip_start_s=fit_mod.LAUNCH_LAST_S, log=None)
+    rest = fit([rung], GROUPS, **{**KW, "skip_start_s": fit_mod.LAUNCH_LAST_S})
     k = res.names.index("car.aero.drag_coefficient")
     assert abs(res.values[k] / rest.values[k] - 1.0) < 0.01
 
@@ -60,9 +68,10 @@ def test_control_without_the_check_the_launch_goes_in_unfollowed(runs, monkeypat
     """The same run with the check off: the launch goes in although the model misses it by
     more than the limit, which is what the check reads."""
     _, rung = runs
+    limit = fit_mod.LAUNCH_MISFIT_SIGMA
     monkeypatch.setattr(fit_mod, "LAUNCH_MISFIT_SIGMA", np.inf)
-    res = fit([rung], GROUPS, skip_start_s=0.05, log=None)
+    res = fit([rung], GROUPS, **KW)
     assert res.launch_fitted is True
     worst, where = fit_mod._launch_misfit(res.problem, fit_mod._residuals_at(res.problem,
                                                                              res.solution))
-    assert worst > fit_mod.LAUNCH_MISFIT_SIGMA and "accel" in where
+    assert worst > limit and "accel" in where
