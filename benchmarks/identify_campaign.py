@@ -20,6 +20,8 @@ covariance: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall
 where both reach the same cost (within 1 %).
 
     .venv/bin/python benchmarks/identify_campaign.py [-n 20] [--seed 2026] [--json]
+    # on two cores: two parts, then their summary
+    ... --part 0/2 --out a.json & ... --part 1/2 --out b.json; ... --merge a.json b.json
 """
 
 from __future__ import annotations
@@ -142,31 +144,8 @@ def summary(rows: list[dict]) -> dict:
             "launch_left_out": sum(r.get("launch_left_out", False) for r in rows)}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-n", type=int, default=20, help="campaign runs (default 20)")
-    ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--no-peer", action="store_true")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
-    with tempfile.TemporaryDirectory(prefix="campaign_") as tmp:
-        runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
-        rows = {"product": [], "peer": []}
-        print(f"{'run':7s} {'what':22s} | {'method':8s} {'ok':3s} {'cost':>8s} {'s':>6s} "
-              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} floor  timer groups")
-        for cr in runs:
-            methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
-            for label, fn in methods:
-                r = fn(cr)
-                rows[label].append(r)
-                ok = "yes" if r["success"] else "NO"
-                print(f"{cr.name:7s} {cr.notes:22s} | {label:8s} {ok:3s} {r['cost']:8.1f}"
-                      f" {r['wall_s']:6.1f} {r.get('coverage', np.nan):5.2f}"
-                      f" {r.get('median_abs_z', np.nan):5.2f}"
-                      f" {r.get('worst_timer_ms', np.nan):8.1f}"
-                      f" {r.get('worst_seen_timer_ms', np.nan):7.1f}"
-                      f" {r.get('noise_floor', False)!s:5s}  {r.get('timer_groups', '')}",
-                      flush=True)
+def report(rows: dict[str, list[dict]]) -> dict:
+    """The summary per method and the time ratio where both reach the same cost."""
     out = {k: summary(v) for k, v in rows.items() if v}
     same = [(p["wall_s"], q["wall_s"])
             for p, q in zip(rows["product"], rows["peer"], strict=False)
@@ -177,6 +156,59 @@ def main() -> int:
         out["median_time_ratio_peer_over_product"] = float(np.median([b / a for a, b in same]))
     for k, v in out.items():
         print(f"{k}: {v}")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-n", type=int, default=20, help="campaign runs (default 20)")
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--part", default="0/1", metavar="K/N",
+                    help="fit only the runs whose index modulo N is K (one process per core)")
+    ap.add_argument("--out", type=Path, help="write the rows as JSON to this file")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="ROWS.json",
+                    help="summarise the rows of several --out files (no fitting)")
+    a = ap.parse_args()
+    if a.merge:
+        rows = {"product": [], "peer": []}
+        parts = [json.loads(f.read_text()) for f in a.merge]
+        for part in parts:
+            for k in rows:
+                rows[k] += part["rows"].get(k, [])
+        order = sorted(range(len(rows["product"])), key=lambda i: rows["product"][i]["run"])
+        rows = {k: [v[i] for i in order] if len(v) == len(order) else v
+                for k, v in rows.items()}
+        out = report(rows)
+        if a.json:
+            print(json.dumps({"summary": out, "rows": rows}, default=float))
+        return 0
+    k_part, n_part = (int(x) for x in a.part.split("/"))
+    with tempfile.TemporaryDirectory(prefix="campaign_") as tmp:
+        runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
+        rows = {"product": [], "peer": []}
+        print(f"{'run':7s} {'what':22s} | {'method':8s} {'ok':3s} {'cost':>8s} {'s':>6s} "
+              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} floor  timer groups")
+        for cr in runs[k_part::n_part]:
+            methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
+            for label, fn in methods:
+                r = fn(cr)
+                r["run"] = cr.name
+                rows[label].append(r)
+                ok = "yes" if r["success"] else "NO"
+                print(f"{cr.name:7s} {cr.notes:22s} | {label:8s} {ok:3s} {r['cost']:8.1f}"
+                      f" {r['wall_s']:6.1f} {r.get('coverage', np.nan):5.2f}"
+                      f" {r.get('median_abs_z', np.nan):5.2f}"
+                      f" {r.get('worst_timer_ms', np.nan):8.1f}"
+                      f" {r.get('worst_seen_timer_ms', np.nan):7.1f}"
+                      f" {r.get('noise_floor', False)!s:5s}  {r.get('timer_groups', '')}",
+                      flush=True)
+                if a.out:  # after every fit: a stopped campaign keeps what it has
+                    tmp_out = a.out.with_suffix(".tmp")
+                    tmp_out.write_text(json.dumps({"rows": rows}, default=float))
+                    tmp_out.replace(a.out)
+    out = report(rows)
     if a.json:
         print(json.dumps({"summary": out, "rows": rows}, default=float))
     return 0
