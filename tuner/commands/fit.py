@@ -59,7 +59,9 @@ def register(sub) -> None:
                    help="noise sigma of a channel in SI (repeatable)")
     p.add_argument("--skip-start", type=float, default=0.05, metavar="S",
                    help="do not fit the first S seconds after the hit: hit-alignment jitter "
-                        "and the clutch take-up transient (default: %(default)s)")
+                        "and the clutch take-up transient (default: %(default)s). The rest "
+                        "of the launch, to 0.2 s, joins last, and is left out with a warning "
+                        "when the model cannot follow it")
     p.add_argument("--max-iter", type=int, default=150, help="IPOPT iterations per stage")
     p.add_argument("--multiplier-step", type=float, default=0.5, metavar="S",
                    help="with engine_multiplier free: multiplier table nodes every S seconds "

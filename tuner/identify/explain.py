@@ -73,6 +73,9 @@ def confounded_sentences(res: FitResult, max_pairs: int = 6) -> list[str]:
         out.append(", ".join(weak) + (" is" if len(weak) == 1 else " are") + " set mostly by "
                    "the prior, not by the data: the fitted value is close to what the files "
                    "said, whatever the run.")
+    # the timers grouped by the finger releases that show them (timers_seen.py)
+    out += [w[0].upper() + w[1:] + "." for w in res.warnings
+            if "combined bleed" in w or "the run does not see" in w]
     if not out:
         out.append("The data separate every fitted parameter: no pair is correlated beyond "
                    f"|r| = {CORR_LIMIT:g} and no direction is left to the prior.")

@@ -67,3 +67,14 @@ def test_best_weights_lean_on_the_better_known_timer():
     w = ts.best_weights(np.diag([1.0, 4.0]))
     assert np.allclose(w, [0.8, 0.2])
     assert np.allclose(ts.best_weights(np.zeros((2, 2))), [0.5, 0.5])
+
+
+def test_the_report_explains_the_timer_groups_in_sentences():
+    from types import SimpleNamespace
+
+    from tuner.identify.explain import confounded_sentences
+
+    gs = ts.groups(NAMES[:2], np.array([0.5, 0.8]), np.eye(2) * 1e-4, {None: [0.9]})
+    res = SimpleNamespace(names=NAMES[:2], corr=np.eye(2), warnings=ts.sentences(gs))
+    text = confounded_sentences(res)
+    assert len(text) == 1 and text[0].startswith("Timers 1 and 2 both fire before")
