@@ -139,8 +139,7 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
                                                 d.t_s[None, :]))
         data.append((Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec)
         w_parts.append(X[:, sim.mesh_idx].ravel(order="F"))
-    sd = np.array([f.prior_sd for f in prob.free])
-    R = np.concatenate([*data, z / sd, prob.smooth_rows @ z])
+    R = np.concatenate([*data, prob.prior_matrix() @ z, prob.smooth_rows @ z])
     return R, np.concatenate(w_parts), at_samples, trajs
 
 
@@ -225,8 +224,7 @@ def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
         Yz = Yz.reshape(nch, ns_, nz).transpose(1, 0, 2) @ Bz
         Jd = (Yx @ S_at[sim.samp_idx] + Yz).reshape(ns_ * nch, nk)  # (sample, channel) rows
         rows.append(Jd[rn.obs_idx] / rn.sig_vec[:, None])
-    sd = np.array([f.prior_sd for f in prob.free])
-    return np.vstack([*rows, np.diag(1.0 / sd) @ Bz, prob.smooth_rows.toarray() @ Bz])
+    return np.vstack([*rows, prob.prior_matrix() @ Bz, prob.smooth_rows.toarray() @ Bz])
 
 
 def _timers_ok(prob: Problem, z: np.ndarray) -> bool:

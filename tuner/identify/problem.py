@@ -176,6 +176,30 @@ def make_free(groups: list[str], ps: model.ParameterSet, lay: model.Layout,
     return out
 
 
+# Of a friction-table node's prior sd, this share is the table's common level: the nodes are
+# known to +-25 % each, and so is the clutch's overall level (disc material, conditioning, the
+# day), which independent nodes would pin to 25 % / 5 over 25 nodes. With that, the campaign's
+# priors 16-19 % off in level left the fitted table 2 standard errors short of the truth in
+# 9-15 of 25 nodes (camp04, camp07) [ours]
+MU_LEVEL_SHARE = 0.8
+
+
+def prior_rows(free: list[FreeParam]) -> np.ndarray:
+    """The priors as residual rows W z (W' W their precision): 1 / sd, except the friction
+    table's nodes, whose prior covariance is sd^2 ((1 - s^2) I + s^2 1 1') with s =
+    ``MU_LEVEL_SHARE``: a common level and a shape, each node's sd unchanged."""
+    W = np.diag([1.0 / f.prior_sd for f in free])
+    idx = [k for k, f in enumerate(free) if f.group == "clutch_mu"]
+    n = len(idx)
+    if n > 1:
+        sd = free[idx[0]].prior_sd
+        s_level, s_node = MU_LEVEL_SHARE * sd, math.sqrt(1.0 - MU_LEVEL_SHARE**2) * sd
+        a = s_level**2 / (s_node**2 + n * s_level**2)
+        c = (1.0 - math.sqrt(1.0 - n * a)) / n  # (I - c 11')^2 = I - a 11'
+        W[np.ix_(idx, idx)] = (np.eye(n) - c) / s_node
+    return W
+
+
 def smoothness_rows(free: list[FreeParam], sd_z: float = 0.05) -> sp.csr_matrix:
     """Second differences (divided by ``sd_z``) of z over the table-valued groups: the clutch
     friction table along both axes, the downforce table over speed."""
@@ -304,6 +328,10 @@ class Problem:
     n_data: int
     g_eq: np.ndarray  # which g rows are equalities (for covariance)
     extras: dict = field(default_factory=dict)
+    prior_W: np.ndarray | None = None  # the prior rows W z (prior_rows)
+
+    def prior_matrix(self) -> np.ndarray:
+        return self.prior_W if self.prior_W is not None else prior_rows(self.free)
 
     def p_of(self, z: np.ndarray, r: int, sharp: np.ndarray | None = None) -> np.ndarray:
         """Numeric full p of run ``r`` at free values ``z``."""
@@ -502,7 +530,8 @@ def build(datas: list[RunData], groups: list[str], *, intervals_per_s: float = 5
                            r_start))
     n_data = sum(int(r.sig_vec.size) for r in runs)
     # priors and smoothness
-    R_parts.append(z / ca.DM([f.prior_sd for f in free]))
+    W_prior = prior_rows(free)
+    R_parts.append(ca.mtimes(ca.DM(W_prior), z))
     smooth = smoothness_rows(free, smooth_sd)
     if smooth.shape[0]:
         R_parts.append(ca.mtimes(ca.DM(smooth), z))
@@ -537,4 +566,4 @@ def build(datas: list[RunData], groups: list[str], *, intervals_per_s: float = 5
               "w0_data": np.concatenate(w0_data_parts)}
     return Problem(free, runs, smooth, nlp, np.concatenate(lbw_parts), np.concatenate(ubw_parts),
                    np.concatenate(lbg), np.concatenate(ubg), np.concatenate(w0_parts), n_z,
-                   residual_fn, n_data, np.concatenate(eq), extras)
+                   residual_fn, n_data, np.concatenate(eq), extras, W_prior)

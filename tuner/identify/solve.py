@@ -122,7 +122,7 @@ def _sample_selection(rn, nz: int, n_w: int) -> ca.DM:
 
 def residual_jacobian(prob: Problem) -> ca.MX:
     """dR/dw assembled from one SX Jacobian of the outputs per sample (mapped): the data
-    rows, then the prior rows (1 / sd) and the smoothness rows (constant)."""
+    rows, then the prior rows (``problem.prior_rows``) and the smoothness rows (constant)."""
     if "J_R" in prob.extras:
         return prob.extras["J_R"]
     w, sharp = prob.extras["w"], prob.extras["sharp"]
@@ -146,8 +146,7 @@ def residual_jacobian(prob: Problem) -> ca.MX:
         blocks.append(ca.mtimes(sel, ca.mtimes(
             ca.diagcat(*[Jstack[k * nch:(k + 1) * nch, :] for k in range(nsamp)]),
             _sample_selection(rn, nz, n_w))))
-    sd = np.array([f.prior_sd for f in prob.free])
-    rest = np.vstack([np.diag(1.0 / sd), prob.smooth_rows.toarray()])
+    rest = np.vstack([prob.prior_matrix(), prob.smooth_rows.toarray()])
     blocks.append(ca.horzcat(ca.DM(rest), ca.DM(rest.shape[0], n_w - nz)))
     J = ca.vertcat(*blocks)
     prob.extras["J_R"] = J
