@@ -54,6 +54,15 @@ _TO_SI = {"rpm": np.pi / 30.0, "mph": 0.44704, "g": 9.80665, "psi": 6894.7572931
 INJECTED = {c[1]: c[5] * _TO_SI[c[2]] for c in ref.COLUMNS}
 
 
+_RELEASES: dict[str, list[float]] = {}  # per run: its true finger releases (one simulation)
+
+
+def true_releases_s(cr) -> list[float]:
+    if cr.name not in _RELEASES:
+        _RELEASES[cr.name] = campaign.true_releases_s(cr)
+    return _RELEASES[cr.name]
+
+
 def scored(free) -> bool:
     return free.group != "engine_multiplier"
 
@@ -69,7 +78,7 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr):
     # true finger releases (tuner/identify/timers_seen.py); a group after the last: nothing
     cov = np.asarray(corr, float) * np.outer(stderr, stderr)
     gs = timers_seen.groups([f.name for f in free], tv, cov,
-                            {None: campaign.true_releases_s(cr)})
+                            {None: true_releases_s(cr)})
     seen = [abs(np.dot(g.weights, values[list(g.params)] - tv[list(g.params)]))
             for g in gs if g.seen]
     return {"coverage": float(inside[keep].mean()), "n_scored": int(keep.sum()),

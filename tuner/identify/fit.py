@@ -87,6 +87,9 @@ LAUNCH_LAST_S = 0.2
 LAUNCH_MISFIT_SIGMA = 3.0
 LAUNCH_SPOIL_FACTOR = 1.3
 
+WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
+STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
+
 
 def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
     """The largest RMS over sigma of one channel of one run in the launch, and its name."""
@@ -103,8 +106,6 @@ def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
                 if v > worst:
                     worst, name = v, f"{d.name} {c}"
     return worst, name
-WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
-STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
 
 
 def _residuals_at(prob: problem.Problem, sol: solve.Solution) -> np.ndarray | None:
@@ -231,18 +232,28 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
               prior_scale=prior_scale, with_covariance=with_covariance, smooth_sd=smooth_sd,
               polish=polish, shooting=shooting, log=log)
     lo = min(win(r)[0] for r in runs)
-    if lo < LAUNCH_LAST_S and all(win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
+    # (the launch is added by the simulated-model LM: without the polish, fitted as it comes)
+    if polish and lo < LAUNCH_LAST_S and all(win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
         def late(r):
             a, b = win(r)
             return (max(a, LAUNCH_LAST_S), b)
 
         res = _solve(runs, params, None, **{**kw, "win": late})
-        if res.success and polish:
+        if res.success:
             res = _add_launch(runs, params, res, **kw)
     else:
         res = _solve(runs, params, None, **kw)
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,
+           degree, prior_scale, smooth_sd) -> problem.Problem:
+    """The fit's problem over the data window ``window_of(run)`` of every run."""
+    ds = [problem.run_data(r, ps, window_of(r), sigma, channels, max_rate_hz)
+          for r, ps in zip(runs, params, strict=True)]
+    return problem.build(ds, groups, intervals_per_s=intervals_per_s, degree=degree,
+                         prior_scale=prior_scale, smooth_sd=smooth_sd)
 
 
 def _add_launch(runs, params, late: FitResult, *, groups, win, sigma, channels,
@@ -252,10 +263,9 @@ def _add_launch(runs, params, late: FitResult, *, groups, win, sigma, channels,
     Levenberg-Marquardt on the simulated model; kept without the launch, with a warning,
     when the launch cannot be added without spoiling the fit of the rest."""
     t0 = time.perf_counter()
-    ds = [problem.run_data(r, ps, win(r), sigma, channels, max_rate_hz)
-          for r, ps in zip(runs, params, strict=True)]
-    prob = problem.build(ds, groups, intervals_per_s=intervals_per_s, degree=degree,
-                         prior_scale=prior_scale, smooth_sd=smooth_sd)
+    prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
+                  max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
+                  prior_scale=prior_scale, smooth_sd=smooth_sd)
     target = problem.sharpness_vector(model.Sharpness())
     fin = shooting_mod.shoot(prob, late.z, target, coarse_first=False,
                              max_iter=min(max_iter, SHOOTING_MAX_ITER))
@@ -268,7 +278,8 @@ def _add_launch(runs, params, late: FitResult, *, groups, win, sigma, channels,
     misfit, where = _launch_misfit(prob, full[0]) if full is not None else (np.inf, "")
     sol_late = late.solution
     lo = min(win(r)[0] for r in runs)
-    why = ("refined with it, the fit did not converge" if not np.isfinite(rest_cost) else
+    why = ("refined with it, the fit did not converge"
+           if full is None or not np.isfinite(rest_cost) else
            f"the model misses it by {misfit:.1f} sigma RMS ({where})"
            if misfit > LAUNCH_MISFIT_SIGMA else
            f"with it the rest of the run fits {rest_cost / late.cost:.1f}x worse"
@@ -287,9 +298,8 @@ def _add_launch(runs, params, late: FitResult, *, groups, win, sigma, channels,
         sol.fallback = fin
     sol.w, sol.polish, sol.sharp = fin.w, fin, target
     cov = None
-    if with_covariance:
-        R = _residuals_at(prob, sol)
-        cov = cov_mod.covariance(prob, sol.w, sol.sharp, J=fin.J, R=R)
+    if with_covariance:  # the residuals of the simulation the misfit check ran
+        cov = cov_mod.covariance(prob, sol.w, sol.sharp, J=fin.J, R=full[0])
     res = make_result(prob, sol, cov, late.wall_s + time.perf_counter() - t0, hessian)
     res.method = f"{late.method}; the launch added last"
     res.problem, res.solution, res.launch_fitted = prob, sol, True
@@ -305,10 +315,10 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
     t0 = time.perf_counter()
 
     def build(t_stop=None):
-        ds = [problem.run_data(r, ps, _stop(win(r), t_stop), sigma, channels, max_rate_hz)
-              for r, ps in zip(runs, params, strict=True)]
-        return problem.build(ds, groups, intervals_per_s=intervals_per_s, degree=degree,
-                             prior_scale=prior_scale, smooth_sd=smooth_sd)
+        return _build(runs, params, lambda r: _stop(win(r), t_stop), groups=groups,
+                      sigma=sigma, channels=channels, max_rate_hz=max_rate_hz,
+                      intervals_per_s=intervals_per_s, degree=degree,
+                      prior_scale=prior_scale, smooth_sd=smooth_sd)
 
     prob = build()
     if log:
