@@ -15,7 +15,7 @@ from tuner.errors import UserError
 
 from . import covariance as cov_mod
 from . import polish as polish_mod
-from . import problem, solve, start
+from . import problem, run_pool, solve, start
 from . import shooting as shooting_mod
 from .result import DEPARTS_STATUS, FitResult, make_result
 
@@ -86,6 +86,13 @@ LAUNCH_LAST_S = 0.2
 # the rest: then the fit of the rest is kept, and said so [ours]
 LAUNCH_MISFIT_SIGMA = 3.0
 LAUNCH_SPOIL_FACTOR = 1.3
+
+# A joint fit of this many runs or more starts with single shooting over all of them, the
+# runs simulated in parallel (run_pool.py): the joint collocation NLP of six bundled runs
+# (80,820 states) had not converged after 11 minutes, where shooting from the prior
+# reached the optimum in 22 Jacobians [ours, measured 2026-12-17]; the collocation stays
+# the fallback (from shooting's last point)
+JOINT_SHOOTING_MIN_RUNS = 2
 
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
@@ -198,7 +205,7 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
         prior_scale: float = 1.0, with_covariance: bool = True,
         multiplier_step_s: float | None = None, skip_start_s: float = 0.0,
         smooth_sd: float = 0.02, polish: bool = True, shooting: bool = True,
-        log: Callable[[str], None] | None = print) -> FitResult:
+        workers: int | None = None, log: Callable[[str], None] | None = print) -> FitResult:
     """Fit the free groups to one or several runs (objects with ``name``, ``data``,
     ``window`` and optionally ``setup``, ``track``, ``car``).
 
@@ -211,7 +218,9 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     result is kept only when it lowers the simulated cost. ``shooting``: when the
     collocation does not converge (or its fitted car, simulated, departs from the fitted
     trajectory), single shooting with sensitivity Jacobians takes over from the better of
-    the collocation's point and the prior (``shooting.py``); the result says which won."""
+    the collocation's point and the prior (``shooting.py``); the result says which won.
+    A joint fit of several runs starts with shooting over all of them, in ``workers``
+    processes (default one per core, ``run_pool.py``), and falls back to the collocation."""
     t0 = time.perf_counter()
     groups = parse_groups(free)
     params = [run_params(r, car) for r in runs]
@@ -231,6 +240,12 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
               max_rate_hz=max_rate_hz, homotopy=homotopy, max_iter=max_iter,
               prior_scale=prior_scale, with_covariance=with_covariance, smooth_sd=smooth_sd,
               polish=polish, shooting=shooting, log=log)
+    z_joint = None
+    if shooting and len(runs) >= JOINT_SHOOTING_MIN_RUNS:
+        res, z_joint = _joint_shooting(runs, params, workers=workers, **kw)
+        if res is not None:
+            res.wall_s = time.perf_counter() - t0
+            return res
     lo = min(win(r)[0] for r in runs)
     # (the launch is added by the simulated-model LM: without the polish, fitted as it comes)
     if polish and lo < LAUNCH_LAST_S and all(win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
@@ -238,13 +253,60 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
             a, b = win(r)
             return (max(a, LAUNCH_LAST_S), b)
 
-        res = _solve(runs, params, None, **{**kw, "win": late})
+        res = _solve(runs, params, z_joint, **{**kw, "win": late})
         if res.success:
             res = _add_launch(runs, params, res, **kw)
     else:
-        res = _solve(runs, params, None, **kw)
+        res = _solve(runs, params, z_joint, **kw)
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per_s, degree,
+                    hessian, max_rate_hz, max_iter, prior_scale, with_covariance, smooth_sd,
+                    log, workers, **_) -> tuple[FitResult | None, np.ndarray | None]:
+    """Single shooting over all runs at once from the prior, the runs simulated in worker
+    processes: (the result, None) when it converges, else (None, its last point, or None if
+    it gained nothing) for the collocation to go on from."""
+    t0 = time.perf_counter()
+    prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
+                  max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
+                  prior_scale=prior_scale, smooth_sd=smooth_sd)
+    n_workers = run_pool.usable_workers(len(runs), workers)
+    if log:
+        n_obs = prob.n_data
+        log(f"fit: {len(runs)} runs jointly, {prob.n_z} free parameters, {n_obs} "
+            f"observations: single shooting, the runs simulated in "
+            f"{n_workers or 'this'} process{'es' if n_workers else ''}")
+    target = problem.sharpness_vector(model.Sharpness())
+    t1 = time.perf_counter()
+    with run_pool.attached(prob, n_workers):
+        sh = shooting_mod.shoot(prob, np.zeros(prob.n_z), target,
+                                max_iter=min(max_iter, SHOOTING_MAX_ITER),
+                                wall_s=solve.COLLOCATION_WALL_S, log=log)
+    sh.label = f"joint single shooting over {len(runs)} runs (sensitivity LM)"
+    if log:
+        log(sh.line())
+    if not sh.converged:
+        if log:
+            log("  joint shooting did not converge: the collocation takes over")
+        gained = np.isfinite(sh.cost) and sh.cost < sh.cost_start
+        return None, (sh.z if gained else None)
+    t2 = time.perf_counter()
+    sol = solve.Solution(w=sh.w, lam_g=np.zeros(0), sharp=target, fallback=sh)
+    sol.polish = sh
+    cov = None
+    if with_covariance:
+        R = polish_mod.simulate(prob, sh.z, target)
+        cov = cov_mod.covariance(prob, sh.w, target, J=sh.J, R=None if R is None else R[0])
+    t3 = time.perf_counter()
+    res = make_result(prob, sol, cov, time.perf_counter() - t0, hessian)
+    res.method = (f"joint single shooting over {len(runs)} runs, simulated in "
+                  f"{max(n_workers, 1)} process{'es' if n_workers > 1 else ''}")
+    res.problem, res.solution = prob, sol
+    res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": 0.0, "ipopt_s": 0.0,
+                  "covariance_s": t3 - t2, "result_s": time.perf_counter() - t3}
+    return res, None
 
 
 def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,

@@ -15,11 +15,14 @@ optimum.) A fitted car whose simulation departs from the fitted trajectory is de
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from model import jit_cache
 from tuner import interrupt
 
 from .problem import TIMER_GAP_S, Problem
@@ -87,21 +90,38 @@ class Polish:
                 f"{self.wall_s:.2f} s")
 
 
+@lru_cache(maxsize=16)
+def _scaled_dae(m, n_p: int) -> ca.Function:
+    """The scaled ODE f(xs * S, p, t) / S for CVODES, with the scales S appended to p: it
+    holds no run's numbers, so one library serves every run; compiled once per machine with
+    what CVODES derives from it (model/jit_cache.py), interpreted where no compiler works."""
+    from model.simulate import _cvodes_functions, _cvodes_probe
+
+    xs, pa, t = ca.SX.sym("xs", m.nx), ca.SX.sym("p", n_p + m.nx), ca.SX.sym("t")
+    S = pa[n_p:]
+    none = ca.SX(0, 1)
+    dae = ca.Function("dae", [t, xs, none, pa, none],
+                      [m.f(xs * S, pa[:n_p], t) / S, none, none, none], ca.dyn_in(),
+                      ca.dyn_out())
+    try:
+        return jit_cache.load([dae], lambda: _cvodes_functions(dae), tag="cvodes",
+                              check=_cvodes_probe)[0]
+    except jit_cache.JitError as exc:
+        warnings.warn(f"JIT compilation failed, the fit's simulations interpreted: {exc}",
+                      RuntimeWarning, stacklevel=2)
+        return dae
+
+
 def _run_sims(prob: Problem) -> list[_RunSim]:
     if "polish_sims" in prob.extras:
         return prob.extras["polish_sims"]
     sims = []
     for rn in prob.runs:
-        m = rn.m
         tm, ts = rn.mesh.times_s(), rn.data.t_s
         fine = np.arange(0.0, tm[-1], SENS_STEP_S)
         grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
-        S = ca.DM(rn.x_scale)
-        xs = ca.SX.sym("xs", m.nx)
-        p = ca.SX.sym("p", len(rn.p_base))
-        t = ca.SX.sym("t")
-        dae = {"x": xs, "p": p, "t": t, "ode": m.f(xs * S, p, t) / S}
-        integ = ca.integrator(f"polish_{rn.data.name}", "cvodes", dae, 0.0, list(grid[1:]),
+        integ = ca.integrator(f"polish_{rn.data.name}", "cvodes",
+                              _scaled_dae(rn.m, len(rn.p_base)), 0.0, list(grid[1:]),
                               {"reltol": SIM_RTOL, "abstol": SIM_ATOL,
                                "max_num_steps": 200000})
         pos = {v: k for k, v in enumerate(grid)}
@@ -113,118 +133,204 @@ def _run_sims(prob: Problem) -> list[_RunSim]:
 
 
 def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]] | None:
+             ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list] | None:
     """(R, w, states at the samples, trajectories) at ``z`` from CVODES simulations of every
     run: all residual rows in the order of ``prob.residual_fn``, the decision vector with the
     simulated (scaled) states on the mesh, per run the scaled states at its sample times and
-    on its whole output grid. None when a simulation fails."""
-    sims = _run_sims(prob)
-    data, w_parts, at_samples, trajs = [], [z], [], []
-    for r, (rn, sim) in enumerate(zip(prob.runs, sims, strict=True)):
-        p = prob.p_of(z, r, sharp)
-        x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
-        try:
-            X = np.asarray(sim.integ(x0=x0, p=p)["xf"])
-        except RuntimeError as exc:
-            interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
-            return None
-        X = np.hstack([x0[:, None], X])
-        if not np.all(np.isfinite(X)):
-            return None
-        d = rn.data
-        Xs = X[:, sim.samp_idx]
-        at_samples.append(Xs)
-        trajs.append(X)
-        Y = np.asarray(rn.yfun.map(len(d.t_s))(Xs, np.tile(p[:, None], (1, len(d.t_s))),
-                                                d.t_s[None, :]))
-        data.append((Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec)
-        w_parts.append(X[:, sim.mesh_idx].ravel(order="F"))
+    on its whole output grid (None for a run simulated by a worker process of
+    ``run_pool``, which keeps it). None when a simulation fails."""
+    pool = prob.extras.get("run_pool")
+    parts = (pool.simulate(z, sharp) if pool is not None
+             else [simulate_run(prob, r, z, sharp) for r in range(len(prob.runs))])
+    if any(part is None for part in parts):
+        return None
+    data, w_parts, at_samples, trajs = zip(*parts, strict=True)
     R = np.concatenate([*data, prob.prior_matrix() @ z, prob.smooth_rows @ z])
-    return R, np.concatenate(w_parts), at_samples, trajs
+    return R, np.concatenate([z, *w_parts]), list(at_samples), list(trajs)
+
+
+def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Run ``r`` simulated at ``z``: (its data residual rows, its scaled states at the mesh
+    points, at its samples, on its whole output grid); None when the simulation fails."""
+    rn, sim = prob.runs[r], _run_sims(prob)[r]
+    p = prob.p_of(z, r, sharp)
+    x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
+    try:
+        X = np.asarray(sim.integ(x0=x0, p=np.concatenate([p, rn.x_scale]))["xf"])
+    except RuntimeError as exc:
+        interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
+        return None
+    X = np.hstack([x0[:, None], X])
+    if not np.all(np.isfinite(X)):
+        return None
+    d = rn.data
+    Xs = X[:, sim.samp_idx]
+    Y = np.asarray(rn.yfun.map(len(d.t_s))(Xs, np.tile(p[:, None], (1, len(d.t_s))),
+                                            d.t_s[None, :]))
+    rows = (Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
+    return rows, X[:, sim.mesh_idx].ravel(order="F"), Xs, X
+
+
+def _active_columns(prob: Problem, r: int) -> np.ndarray:
+    """The free parameters that can move run ``r``: the shared ones and its own."""
+    name = prob.runs[r].data.name
+    return np.array([k for k, f in enumerate(prob.free) if f.run is None or f.run == name],
+                    dtype=np.int64)
+
+
+class _Buffered:
+    """A CasADi function evaluated into preallocated numpy arrays (``Function.buffer``):
+    the outputs' nonzeros scattered into dense arrays by cached indices, without the DM
+    conversions that cost more than the evaluation itself (0.47 s against 0.28 s per run)."""
+
+    def __init__(self, f: ca.Function, blocks: list[tuple[int, int, int]]):
+        """``blocks[i]`` = (n, rows, cols): output i is ``rows x (n * cols)`` (a function
+        mapped ``n`` times), returned as an ``(n, rows, cols)`` array."""
+        self.f = f
+        self.buf, self.ev = f.buffer()
+        self.ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, a)
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, a)
+        self.shapes, self.flat = [], []
+        for i, (n, nr, nc) in enumerate(blocks):
+            rows, cols = (np.asarray(v, dtype=np.int64)
+                          for v in f.sparsity_out(i).get_triplet())
+            k, j = np.divmod(cols, nc)
+            self.shapes.append((n, nr, nc))
+            self.flat.append((k * nr + rows) * nc + j)
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, v in zip(self.ins, args, strict=True):
+            a[:] = np.ravel(np.asarray(v, float), order="F")
+        self.ev()
+        out = []
+        for vals, shape, flat in zip(self.outs, self.shapes, self.flat, strict=True):
+            d = np.zeros(int(np.prod(shape)))
+            d[flat] = vals
+            out.append(d.reshape(shape))
+        return out
+
+
+@lru_cache(maxsize=16)
+def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> ca.Function:
+    """(df/dxs, df/dp[targets]) of the scaled ODE f(xs * S, p, t) / S as a function of
+    (xs, p, t, S): it holds no run's numbers, so one library serves every run and every fit
+    freeing the same entries of p; compiled once per machine (model/jit_cache.py), and
+    interpreted, with one warning, where no compiler works."""
+    xs, p = ca.SX.sym("xs", m.nx), ca.SX.sym("p", n_p)
+    t, S = ca.SX.sym("t"), ca.SX.sym("S", m.nx)
+    f = m.f(xs * S, p, t) / S
+    pt = ca.vertcat(*[p[i] for i in targets])
+    fun = ca.Function("sens_fj", [xs, p, t, S], [ca.jacobian(f, xs), ca.jacobian(f, pt)])
+    try:
+        return jit_cache.load([fun], tag="sensitivity")[0]
+    except jit_cache.JitError as exc:
+        warnings.warn(f"JIT compilation failed, sensitivities interpreted: {exc}",
+                      RuntimeWarning, stacklevel=2)
+        return fun
+
+
+@dataclass
+class _RunSens:
+    """The derivative functions of one run's sensitivity equations."""
+
+    fj: _Buffered  # (xs, p, t, S) over the grid -> (n, nx, nx), (n, nx, n_targets)
+    yj: _Buffered  # (xs, z, sharp, t) over the samples -> (n, ny, nx), (n, ny, n_active)
+    x0j: _Buffered  # (z, sharp) -> (1, nx, n_active)
+    act: np.ndarray  # the active columns of z
+    targets: np.ndarray  # the entries of p they set
+    lin: np.ndarray  # dp[targets]/dz[act] = lin + log * exp(z[act])
+    log: np.ndarray
+
+    def dp_dz(self, z: np.ndarray) -> np.ndarray:
+        return self.lin + self.log * np.exp(z[self.act])[None, :]
 
 
 def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
-                    ) -> tuple[ca.Function, ...]:
-    """(df/dx, df/dz) of the scaled ODE mapped over the ``n_grid`` output times,
-    (dy/dx, dy/dz) of the fitted outputs mapped over the samples, and dx0/dz, for run ``r``,
-    as functions of (states, z, sharpness, times)."""
+                    ) -> _RunSens:
+    """The derivatives run ``r``'s sensitivity equations need, over its ``n_grid`` output
+    times and ``n_samples`` sample times, with z's derivatives only in the run's active
+    columns (``_active_columns``)."""
     key = f"polish_sens_{r}"
     if key not in prob.extras:
         from .solve import _p_sx
 
         rn = prob.runs[r]
         m, S = rn.m, ca.DM(rn.x_scale)
+        act = _active_columns(prob, r)
+        M_lin = rn.M_lin.toarray()[:, act]
+        M_log = rn.M_log.toarray()[:, act]
+        targets = np.flatnonzero(np.any(M_lin != 0.0, axis=1) | np.any(M_log != 0.0, axis=1))
+        fj = _model_jacobian(m, len(rn.p_base), tuple(int(i) for i in targets))
         zs, shs, p_sx = _p_sx(rn, prob.n_z, ns)
+        za = zs[[int(k) for k in act]]
         xs, t = ca.SX.sym("xs", m.nx), ca.SX.sym("t")
-        f = m.f(xs * S, p_sx, t) / S
         y = rn.yfun(xs, p_sx, t)
         x0 = m.x0(p_sx) / S
-        prob.extras[key] = (
-            ca.Function("fj", [xs, zs, shs, t], [ca.jacobian(f, xs), ca.jacobian(f, zs)]
-                        ).map(n_grid),
-            ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, zs)]
-                        ).map(n_samples),
-            ca.Function("x0j", [zs, shs], [ca.jacobian(x0, zs)]))
+        nx, na, ny, nt = m.nx, len(act), y.numel(), len(targets)
+        yj = ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, za)])
+        x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
+        once = ([False, True, True, False], [False, False])  # z and sharpness: not mapped
+        prob.extras[key] = _RunSens(
+            _Buffered(fj.map(n_grid, [False, True, False, True], [False, False]),
+                      [(n_grid, nx, nx), (n_grid, nx, nt)]),
+            _Buffered(yj.map(n_samples, *once), [(n_samples, ny, nx), (n_samples, ny, na)]),
+            _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
     return prob.extras[key]
 
 
-_TRIPLETS: dict = {}
-
-
-def _dense(M: ca.DM) -> np.ndarray:
-    """A sparse DM as a numpy array, from its nonzeros (DM.full is 50x slower here); the
-    sparsity's triplets are cached (the same pattern comes back at every call)."""
-    sp_ = M.sparsity()
-    key = (sp_.hash(), M.shape)
-    if key not in _TRIPLETS:
-        if len(_TRIPLETS) > 64:
-            _TRIPLETS.clear()
-        _TRIPLETS[key] = tuple(np.asarray(v, dtype=np.int64) for v in sp_.get_triplet())
-    rows, cols = _TRIPLETS[key]
-    out = np.zeros(M.shape)
-    out[rows, cols] = np.asarray(M.nonzeros())
-    return out
-
-
 def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
-                       trajs: list[np.ndarray], basis: np.ndarray | None = None) -> np.ndarray:
-    """dR/dz of the simulated residuals: the forward sensitivity equations
-    dS/dt = f_x S + f_z, S(0) = dx0/dz, integrated by the trapezoidal rule along the CVODES
-    trajectories (steps of at most SENS_STEP_S), then dy/dz = y_x S + y_z at the samples.
-    All rows of ``prob.residual_fn``. With ``basis`` (n_z x k), dR/dy for z = z + basis y:
-    only k sensitivity columns are integrated."""
-    sims = _run_sims(prob)
-    nz, ns = prob.n_z, len(sharp)
-    Bz = np.eye(nz) if basis is None else np.asarray(basis, float)
-    nk = Bz.shape[1]
-    rows = []
-    for r, (rn, sim, X) in enumerate(zip(prob.runs, sims, trajs, strict=True)):
-        nx, d = rn.m.nx, rn.data
-        FJ, YJ, X0J = _sens_functions(prob, r, ns, len(sim.grid), len(sim.samp_idx))
-        n = len(sim.grid)
-        A, B = (_dense(M) for M in FJ(X, z, sharp, sim.grid[None, :]))
-        A = A.reshape(nx, n, nx).transpose(1, 0, 2)
-        B = B.reshape(nx, n, nz).transpose(1, 0, 2) @ Bz
-        h = np.diff(sim.grid)[:, None, None]
-        eye = np.eye(nx)
-        # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
-        inv = np.linalg.inv(eye - 0.5 * h * A[1:])
-        P = inv @ (eye + 0.5 * h * A[:-1])
-        Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
-        Sk = np.asarray(X0J(z, sharp)) @ Bz
-        S_at = np.empty((n, nx, nk))
-        S_at[0] = Sk
-        for k in range(n - 1):
-            Sk = P[k] @ Sk + Q[k]
-            S_at[k + 1] = Sk
-        ns_ = len(sim.samp_idx)
-        Yx, Yz = (_dense(M) for M in YJ(X[:, sim.samp_idx], z, sharp, d.t_s[None, :]))
-        nch = Yx.shape[0]
-        Yx = Yx.reshape(nch, ns_, nx).transpose(1, 0, 2)
-        Yz = Yz.reshape(nch, ns_, nz).transpose(1, 0, 2) @ Bz
-        Jd = (Yx @ S_at[sim.samp_idx] + Yz).reshape(ns_ * nch, nk)  # (sample, channel) rows
-        rows.append(Jd[rn.obs_idx] / rn.sig_vec[:, None])
+                       trajs: list, basis: np.ndarray | None = None) -> np.ndarray:
+    """dR/dz of the simulated residuals (all rows of ``prob.residual_fn``) along the
+    trajectories ``simulate`` returned at ``z``; with ``basis`` (n_z x k), dR/dy for
+    z = z + basis y (only k sensitivity columns are integrated). ``jacobian_rows`` per run,
+    in the worker processes of ``run_pool`` when the problem has them."""
+    Bz = np.eye(prob.n_z) if basis is None else np.asarray(basis, float)
+    pool = prob.extras.get("run_pool")
+    rows = (pool.jacobian(z, sharp, Bz) if pool is not None
+            else [jacobian_rows(prob, r, z, sharp, X, Bz) for r, X in enumerate(trajs)])
     return np.vstack([*rows, prob.prior_matrix() @ Bz, prob.smooth_rows.toarray() @ Bz])
+
+
+def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np.ndarray,
+                  Bz: np.ndarray) -> np.ndarray:
+    """Run ``r``'s data rows of dR/dz B along its trajectory ``X``: the forward sensitivity
+    equations dS/dt = f_x S + f_z, S(0) = dx0/dz, integrated by the trapezoidal rule (steps
+    of at most SENS_STEP_S), then dy/dz = y_x S + y_z at the samples. Only the columns of
+    the parameters that move the run are integrated (the shared ones and its own: in a joint
+    fit, the other runs' timers leave it alone)."""
+    rn, sim = prob.runs[r], _run_sims(prob)[r]
+    nx, d = rn.m.nx, rn.data
+    fns = _sens_functions(prob, r, len(sharp), len(sim.grid), len(sim.samp_idx))
+    Ba = Bz[fns.act]
+    cols = np.flatnonzero(np.any(Ba != 0.0, axis=0))  # the directions that move this run
+    Ba = Ba[:, cols]
+    n = len(sim.grid)
+    A, B = fns.fj(X, prob.p_of(z, r, sharp), sim.grid, rn.x_scale)
+    B = B @ (fns.dp_dz(z) @ Ba)
+    h = np.diff(sim.grid)[:, None, None]
+    eye = np.eye(nx)
+    # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
+    inv = np.linalg.inv(eye - 0.5 * h * A[1:])
+    P = inv @ (eye + 0.5 * h * A[:-1])
+    Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
+    Sk = fns.x0j(z, sharp)[0][0] @ Ba
+    S_at = np.empty((n, nx, len(cols)))
+    S_at[0] = Sk
+    for k in range(n - 1):
+        Sk = P[k] @ Sk + Q[k]
+        S_at[k + 1] = Sk
+    ns_ = len(sim.samp_idx)
+    Yx, Yz = fns.yj(X[:, sim.samp_idx], z, sharp, d.t_s)
+    nch = Yx.shape[1]
+    Jd = (Yx @ S_at[sim.samp_idx] + Yz @ Ba).reshape(ns_ * nch, len(cols))
+    Jr = np.zeros((len(rn.obs_idx), Bz.shape[1]))
+    Jr[:, cols] = Jd[rn.obs_idx] / rn.sig_vec[:, None]  # (sample, channel) rows
+    return Jr
 
 
 def _timers_ok(prob: Problem, z: np.ndarray) -> bool:

@@ -1,0 +1,87 @@
+"""The runs of a joint fit simulated by worker processes: the same residuals and Jacobian as
+in this process, a run's Jacobian only in the columns that move it, and a worker killed
+mid-fit costs nothing but time."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+import model
+from tuner.identify import polish, problem, run_pool
+from tuner.identify.fit import run_params
+from tuner.identify.synthetic import synthetic_run
+
+
+@pytest.fixture(scope="module")
+def joint():
+    """Three short runs, two timer settings: shared drag, each run its own timers."""
+    ps = model.ParameterSet.load()
+    runs = []
+    for k in range(3):
+        fire = [round(t + 0.01 * k, 3) for t in ps.setup["timers"]["fire_s"]]
+        r = synthetic_run(ps.set("car.aero.drag_coefficient", 0.72).set("timers.fire_s", fire),
+                          t_end_s=1.2, noise_seed=k, name=f"run{k}")
+        r.setup = ps.setup
+        runs.append(r)
+    ds = [problem.run_data(r, run_params(r, None)) for r in runs]
+    prob = problem.build(ds, ["timers", "aero"], intervals_per_s=10, start_refine_s=0.0)
+    sharp = problem.sharpness_vector(model.Sharpness())
+    z = 0.05 * np.sin(np.arange(prob.n_z))  # somewhere off the prior
+    return prob, sharp, z
+
+
+def test_workers_give_this_process_figures(joint):
+    prob, sharp, z = joint
+    R, w, xs, trajs = polish.simulate(prob, z, sharp)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    with run_pool.attached(prob, 2) as pool:
+        assert pool is not None and prob.extras["run_pool"] is pool
+        R2, w2, xs2, trajs2 = polish.simulate(prob, z, sharp)
+        J2 = polish.simulated_jacobian(prob, z, sharp, trajs2)
+        assert all(t is None for t in trajs2)  # the trajectories stay with the workers
+    assert "run_pool" not in prob.extras
+    assert not any(p.is_alive() for p in pool.procs)
+    np.testing.assert_allclose(R2, R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(w2, w, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J2, J, rtol=0, atol=1e-12)
+    for a, b in zip(xs, xs2, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_a_run_is_not_moved_by_another_runs_timers(joint):
+    prob, sharp, z = joint
+    R, _, _, trajs = polish.simulate(prob, z, sharp)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    names = [rn.data.name for rn in prob.runs]
+    for r, rn in enumerate(prob.runs):
+        rows = slice(rn.r_start, rn.r_start + len(rn.obs_idx))
+        own = [k for k, f in enumerate(prob.free) if f.run == names[r]]
+        other = [k for k, f in enumerate(prob.free) if f.run not in (None, names[r])]
+        assert own and other
+        assert np.all(J[rows][:, other] == 0.0)
+        assert np.abs(J[rows][:, own]).max() > 0.0  # control: its own timers do move it
+
+
+def test_a_killed_worker_leaves_the_same_figures(joint):
+    prob, sharp, z = joint
+    R, _, _, trajs = polish.simulate(prob, z, sharp)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    with run_pool.attached(prob, 2) as pool:
+        polish.simulate(prob, z, sharp)
+        os.kill(pool.procs[1].pid, signal.SIGKILL)
+        pool.procs[1].join()
+        R2, _, _, t2 = polish.simulate(prob, z, sharp)
+        J2 = polish.simulated_jacobian(prob, z, sharp, t2)
+        assert pool.alive == [True, False]
+    np.testing.assert_allclose(R2, R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J2, J, rtol=0, atol=1e-12)
+
+
+def test_no_workers_for_one_run_or_one_core():
+    assert run_pool.usable_workers(1) == 0
+    assert run_pool.usable_workers(6, requested=1) == 0
+    assert run_pool.usable_workers(3, requested=8) == 3
