@@ -1,22 +1,26 @@
-"""Identification: direct collocation (ours) against the peer baseline, single shooting.
+"""Identification: the product's fit against the peer a competent engineer would write with the
+same tools, single shooting.
 
-Baseline: scipy ``least_squares`` (trust region) around a CVODES simulation of the same smooth
-model, with a finite-difference Jacobian, on the same residuals (weighted data, priors,
-smoothness) and the same scaled parameters z. Both start from z = 0: the car file, or where
-its simulation smokes the tyres on the run's setup (ref03, ref05) the car with its friction
-table levelled first (tuner.identify.start, part of our time, not the peer's). Costs are
-compared on one yardstick: the baseline's residuals (CVODES, tolerance 1e-8) at each method's
-fitted z.
+Peer: Levenberg-Marquardt on the simulated residuals of the same smooth model (CVODES,
+tolerance 1e-8), with the same forward-sensitivity Jacobians the product uses (compiled,
+refreshed at every step: ``tuner.identify.shooting`` without its tables-as-levels stage), the
+same residuals (weighted data, priors, smoothness), bounds and scaled parameters z, and the
+same start z = 0 on a problem built afresh from the product's own prior (the car file, or
+where its simulation smokes the tyres the car with its friction table levelled first, which
+is the product's time, not the peer's). Costs are on one yardstick: the simulated residuals.
 
 By default the run is a bundled reference run (SYNTHETIC: the switched model plus effects the
 smooth model lacks, datasets/README.md), fitted as the reference fits are: clutch friction
-table, aero, timers, engine multiplier (nodes every 0.5 s) and sensor lag, 49 free
-parameters, the first 0.05 s after the hit skipped. ``--synthetic SEED`` fits instead a
-run simulated by the smooth model itself from a perturbed car (no model error), 41 free
-parameters.
+table, aero, timers, engine multiplier (nodes every 0.5 s) and sensor lag, the first 0.05 s
+after the hit skipped. ``--synthetic SEED`` fits instead a run simulated by the smooth model
+itself from a perturbed car (no model error). ``--joint`` fits the six bundled runs at once
+(the car shared, each run its own timers): the product (the runs simulated in one worker
+process per core), the product in one process, and the peer (one process).
 
     python benchmarks/identify.py                 # ref01
     python benchmarks/identify.py --run all       # every bundled reference run
+    python benchmarks/identify.py --joint         # the six bundled runs jointly
+    python benchmarks/identify.py --joint --groups clutch_mu,aero
     python benchmarks/identify.py --synthetic 2   # a smooth-model run, noise seed 2
     python benchmarks/identify.py --coverage 5    # also: 95 % interval coverage over 5 seeds
     python benchmarks/identify.py --hessians      # also: Gauss-Newton against exact Hessian
@@ -29,15 +33,15 @@ import sys
 import time
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import pandas as pd
-from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import model  # noqa: E402
+from tuner.identify import fit as fit_mod  # noqa: E402
 from tuner.identify import problem as pb  # noqa: E402
+from tuner.identify import shooting  # noqa: E402
 from tuner.identify.fit import fit  # noqa: E402
 from tuner.identify.synthetic import perturbed_truth, synthetic_run, true_values  # noqa: E402
 from tuner.runs import load_run  # noqa: E402
@@ -48,41 +52,16 @@ REF_FIT = {"multiplier_step_s": 0.5, "skip_start_s": 0.05}
 RUNS = Path(__file__).resolve().parents[1] / "datasets" / "runs"
 
 
-def scaled_integrator(rn, grid: np.ndarray) -> ca.Function:
-    """CVODES on the states divided by the collocation's state scales (so that one absolute
-    tolerance suits the cannon volume, 1e-5 m3, and the clutch work, 1e7 J alike)."""
-    m, S = rn.m, ca.DM(rn.x_scale)
-    xs = ca.SX.sym("xs", m.nx)
-    p = ca.SX.sym("p", len(rn.p_base))
-    t = ca.SX.sym("t")
-    dae = {"x": xs, "p": p, "t": t, "ode": m.f(xs * S, p, t) / S}
-    return ca.integrator("shoot", "cvodes", dae, 0.0, list(grid),
-                         {"reltol": 1e-8, "abstol": 1e-9, "max_num_steps": 200000})
-
-
-def shooting_residuals(prob: pb.Problem):
-    """r(z) of the single-shooting baseline for a one-run problem (same rows as ours)."""
-    rn = prob.runs[0]
-    d = rn.data
-    integ = scaled_integrator(rn, d.t_s)
+def peer(res, groups: str) -> dict:
+    """The peer from the product's prior: a fresh problem over the same data and priors,
+    LM with sensitivity Jacobians from z = 0, every run in this process."""
+    t0 = time.perf_counter()
+    old = res.problem
+    prob = pb.build([rn.data for rn in old.runs], fit_mod.parse_groups(groups))
     sharp = pb.sharpness_vector(model.Sharpness())
-    rows = [rn.m.outputs.index(c) for c in d.channels]
-    ymap = rn.m.y.map(len(d.t_s))
-    sd = np.array([f.prior_sd for f in prob.free])
-    S = prob.smooth_rows.toarray()
-
-    def r(z: np.ndarray) -> np.ndarray:
-        p = prob.p_of(z, 0, sharp)
-        try:
-            x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
-            xs = np.asarray(integ(x0=x0, p=p)["xf"]) * rn.x_scale[:, None]
-        except RuntimeError:
-            return np.full(prob.n_data + len(z) + S.shape[0], 1e3)
-        y = np.asarray(ymap(xs, ca.repmat(ca.DM(p), 1, len(d.t_s)), ca.DM(d.t_s).T))[rows]
-        data = (y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
-        return np.concatenate([data, z / sd, S @ z])
-
-    return r
+    sh = shooting.shoot(prob, np.zeros(prob.n_z), sharp, max_iter=60, coarse_first=False)
+    return {"s": time.perf_counter() - t0, "cost": float(sh.cost), "converged": sh.converged,
+            "steps": sh.iterations, "message": sh.message}
 
 
 def synthetic_case(seed: int):
@@ -93,42 +72,39 @@ def synthetic_case(seed: int):
     return run, GROUPS, {}, truth
 
 
-def benchmark(run, groups: str, fit_opts: dict, truth=None) -> dict:
-    """Fit ``run`` both ways; print and return the figures."""
-    print(f"--- {run.name}")
+def benchmark(runs, groups: str, fit_opts: dict, truth=None, one_process: bool = False
+              ) -> dict:
+    """Fit ``runs`` (one, or several jointly) by the product and by the peer; print and return
+    the figures."""
+    name = runs[0].name if len(runs) == 1 else f"{len(runs)} runs jointly"
+    print(f"--- {name}")
     t0 = time.perf_counter()
-    res = fit([run], groups, log=print, **fit_opts)
+    res = fit(runs, groups, log=print, **fit_opts)
     ours_s = time.perf_counter() - t0
     if not res.success:
-        raise SystemExit(f"{run.name}: our fit did not converge ({res.status})")
-    prob = res.problem
-    r = shooting_residuals(prob)
-    lb = np.array([f.lo for f in prob.free])
-    ub = np.array([f.hi for f in prob.free])
-    t0 = time.perf_counter()
-    ss = least_squares(r, np.zeros(prob.n_z), jac="2-point", method="trf", bounds=(lb, ub),
-                       x_scale=np.array([f.prior_sd for f in prob.free]), diff_step=1e-3,
-                       max_nfev=100, verbose=0)
-    base_s = time.perf_counter() - t0
-    cost_ours = 0.5 * float(np.sum(r(res.z) ** 2))
-    cost_base = 0.5 * float(np.sum(r(ss.x) ** 2))
-    out = {"run": run.name, "n_free": prob.n_z, "ours_s": ours_s, "ours_cost": cost_ours,
-           "ours_cost_collocation": res.cost_collocation, "ours_iterations": res.iterations,
-           "base_s": base_s, "base_cost": cost_base, "base_nfev": int(ss.nfev),
-           "base_status": ss.message, "speedup": base_s / ours_s,
-           "cost_ratio": cost_ours / cost_base}
+        raise SystemExit(f"{name}: our fit did not converge ({res.status})")
+    out = {"run": name, "n_free": res.problem.n_z, "ours_s": ours_s, "ours_cost": res.cost,
+           "method": res.method}
+    if one_process:
+        t0 = time.perf_counter()
+        one = fit(runs, groups, log=None, workers=1, **fit_opts)
+        out.update(one_s=time.perf_counter() - t0, one_cost=one.cost)
+    pr = peer(res, groups)
+    same = pr["converged"] and abs(pr["cost"] - res.cost) <= 0.01 * max(pr["cost"], res.cost)
+    out.update(peer_s=pr["s"], peer_cost=pr["cost"], peer_converged=pr["converged"],
+               same_cost=same, ratio=pr["s"] / ours_s)
     if truth is not None:
         tv = true_values(res, truth, model.ParameterSet.load())
         lo, hi = res.interval95()
         out["coverage"] = float(np.mean((lo <= tv) & (tv <= hi)))
-    print(f"direct collocation (ours): {ours_s:7.2f} s  cost {cost_ours:10.4f} "
-          f"(collocation optimum {res.cost_collocation:.4f}), {res.iterations} IPOPT "
-          f"iterations, {prob.n_z} free parameters; "
-          + ", ".join(f"{k} {v:.2f}" for k, v in res.timing.items()))
-    print(f"single shooting (peer):    {base_s:7.2f} s  cost {cost_base:10.4f}, "
-          f"{ss.nfev} residual evaluations + FD Jacobians ({ss.message})")
-    print(f"ratio (peer / ours): {base_s / ours_s:.1f}x faster end to end (ours includes the "
-          f"polish and the covariance); cost ours/peer {cost_ours / cost_base:.5f}")
+    print(f"product: {ours_s:7.2f} s  cost {res.cost:10.4f}  ({res.method}; "
+          + ", ".join(f"{k} {v:.2f}" for k, v in res.timing.items()) + ")")
+    if one_process:
+        print(f"product, one process: {out['one_s']:7.2f} s  cost {out['one_cost']:10.4f}")
+    print(f"peer (sensitivity LM): {pr['s']:7.2f} s  cost {pr['cost']:10.4f}  "
+          f"({pr['steps']} steps, {pr['message']})")
+    print(f"ratio (peer / product): {pr['s'] / ours_s:.2f}x"
+          + ("" if same else "  (not the same cost: the ratio is not a like-for-like time)"))
     return out
 
 
@@ -170,30 +146,38 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="ref01",
                     help="a bundled reference run (name prefix, e.g. ref04) or 'all'")
+    ap.add_argument("--joint", action="store_true", help="the six bundled runs jointly")
+    ap.add_argument("--groups", default=REF_GROUPS, help=f"free groups (default {REF_GROUPS})")
     ap.add_argument("--synthetic", type=int, metavar="SEED",
                     help="fit a smooth-model run with this noise seed instead")
     ap.add_argument("--coverage", type=int, default=0, metavar="N")
     ap.add_argument("--hessians", action="store_true", help="also compare the IPOPT Hessians")
     a = ap.parse_args()
     rows = []
+    files = sorted(p for p in RUNS.iterdir() if p.suffix in (".csv", ".parquet")
+                   and (a.joint or a.run == "all" or p.name.startswith(a.run)))
     if a.synthetic is not None:
-        rows.append(benchmark(*synthetic_case(a.synthetic)))
+        run, groups, opts, truth = synthetic_case(a.synthetic)
+        rows.append(benchmark([run], groups, opts, truth))
+    elif a.joint:
+        rows.append(benchmark([load_run(p) for p in files], a.groups, REF_FIT,
+                              one_process=True))
     else:
-        files = sorted(p for p in RUNS.iterdir() if p.suffix in (".csv", ".parquet")
-                       and (a.run == "all" or p.name.startswith(a.run)))
         if not files:
             raise SystemExit(f"no bundled run matches {a.run!r}")
         for path in files:
-            rows.append(benchmark(load_run(path), REF_GROUPS, REF_FIT))
+            rows.append(benchmark([load_run(path)], a.groups, REF_FIT))
     df = pd.DataFrame(rows)
     print()
-    fmt = {"ours_s": "{:.2f}", "base_s": "{:.2f}", "speedup": "{:.1f}", "ours_cost": "{:.3f}",
-           "base_cost": "{:.3f}", "cost_ratio": "{:.5f}"}
-    print(df[["run", "n_free", *fmt]].to_string(
+    fmt = {"ours_s": "{:.2f}", "peer_s": "{:.2f}", "ratio": "{:.2f}", "ours_cost": "{:.3f}",
+           "peer_cost": "{:.3f}"}
+    print(df[["run", "n_free", *fmt, "same_cost"]].to_string(
         index=False, formatters={k: v.format for k, v in fmt.items()}))
-    ok = (df.ours_s <= 60.0) & (df.speedup >= 10.0) & (df.cost_ratio <= 1.0)
-    print(f"target (ours <= 60 s, >= 10x faster, cost <= peer's): met on {int(ok.sum())} of "
-          f"{len(df)}")
+    same = df[df.same_cost]
+    if len(same):
+        print(f"median ratio where both reach the same cost: {same.ratio.median():.2f}x "
+              f"({len(same)} of {len(df)})")
+    print(f"peer converged on {int(df.peer_converged.sum())} of {len(df)}")
     if a.hessians:
         compare_hessians(a.synthetic or 1)
     if a.coverage:

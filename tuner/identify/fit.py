@@ -93,6 +93,10 @@ LAUNCH_SPOIL_FACTOR = 1.3
 # reached the optimum in 22 Jacobians [ours, measured 2026-12-17]; the collocation stays
 # the fallback (from shooting's last point)
 JOINT_SHOOTING_MIN_RUNS = 2
+# ... whose tables-as-levels stage is a warm start only: on the six bundled runs, capped at 5
+# steps it reached the same optimum as uncapped (78 free: 9673.2, 40 s against 29 + 40 steps
+# and 53 s) or a lower one (31 free: 24092 against 24625) [ours, measured 2026-12-17]
+JOINT_COARSE_MAX_ITER = 5
 
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
@@ -283,6 +287,7 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
     with run_pool.attached(prob, n_workers):
         sh = shooting_mod.shoot(prob, np.zeros(prob.n_z), target,
                                 max_iter=min(max_iter, SHOOTING_MAX_ITER),
+                                coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                 wall_s=solve.COLLOCATION_WALL_S, log=log)
     sh.label = f"joint single shooting over {len(runs)} runs (sensitivity LM)"
     if log:

@@ -30,6 +30,7 @@ from .problem import TIMER_GAP_S, Problem
 SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
 SENS_STEP_S = 1e-3  # trapezoidal steps of the sensitivity equations along the simulation
+SENS_CHUNK = 256  # grid steps whose matrices are formed at once (a few MB: in the cache)
 REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost) moved far
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
@@ -202,17 +203,30 @@ class _Buffered:
             k, j = np.divmod(cols, nc)
             self.shapes.append((n, nr, nc))
             self.flat.append((k * nr + rows) * nc + j)
+        # each copy's nonzeros: the first copy's pattern, shifted
+        self.first = [f[: len(f) // shape[0]] for f, shape in zip(self.flat, self.shapes,
+                                                                  strict=True)]
 
     def __call__(self, *args) -> list[np.ndarray]:
+        self.evaluate(*args)
+        return [self.dense(i, 0, shape[0]) for i, shape in enumerate(self.shapes)]
+
+    def evaluate(self, *args) -> None:
+        """Evaluate at ``args``; the outputs then come by ``dense``."""
         for a, v in zip(self.ins, args, strict=True):
             a[:] = np.ravel(np.asarray(v, float), order="F")
         self.ev()
-        out = []
-        for vals, shape, flat in zip(self.outs, self.shapes, self.flat, strict=True):
-            d = np.zeros(int(np.prod(shape)))
-            d[flat] = vals
-            out.append(d.reshape(shape))
-        return out
+
+    def dense(self, i: int, a: int, b: int) -> np.ndarray:
+        """Copies ``a:b`` of output ``i`` (a mapped output holds each copy's nonzeros in
+        one run, in the same order) as a ``(b - a, rows, cols)`` array."""
+        n, nr, nc = self.shapes[i]
+        first = self.first[i]
+        q = len(first)
+        d = np.zeros((b - a) * nr * nc)
+        idx = (np.arange(b - a)[:, None] * (nr * nc) + first[None, :]).ravel()
+        d[idx] = self.outs[i][a * q: b * q]
+        return d.reshape(b - a, nr, nc)
 
 
 @lru_cache(maxsize=16)
@@ -310,24 +324,32 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     cols = np.flatnonzero(np.any(Ba != 0.0, axis=0))  # the directions that move this run
     Ba = Ba[:, cols]
     n = len(sim.grid)
-    A, B = fns.fj(X, prob.p_of(z, r, sharp), sim.grid, rn.x_scale)
-    B = B @ (fns.dp_dz(z) @ Ba)
-    h = np.diff(sim.grid)[:, None, None]
+    fns.fj.evaluate(X, prob.p_of(z, r, sharp), sim.grid, rn.x_scale)
+    M = fns.dp_dz(z) @ Ba
     eye = np.eye(nx)
-    # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
-    inv = np.linalg.inv(eye - 0.5 * h * A[1:])
-    P = inv @ (eye + 0.5 * h * A[:-1])
-    Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
     Sk = fns.x0j(z, sharp)[0][0] @ Ba
-    S_at = np.empty((n, nx, len(cols)))
-    S_at[0] = Sk
-    for k in range(n - 1):
-        Sk = P[k] @ Sk + Q[k]
-        S_at[k + 1] = Sk
+    S_samp = np.empty((len(sim.samp_idx), nx, len(cols)))
+    S_samp[sim.samp_idx == 0] = Sk
+    # in chunks of the grid, so that the step matrices stay in the cache
+    for c0 in range(0, n - 1, SENS_CHUNK):
+        c1 = min(c0 + SENS_CHUNK, n - 1)  # the steps c0 .. c1 - 1, from point k to k + 1
+        A = fns.fj.dense(0, c0, c1 + 1)
+        B = fns.fj.dense(1, c0, c1 + 1) @ M
+        h = np.diff(sim.grid[c0: c1 + 1])[:, None, None]
+        # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
+        inv = np.linalg.inv(eye - 0.5 * h * A[1:])
+        P = inv @ (eye + 0.5 * h * A[:-1])
+        Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
+        S_c = np.empty((c1 - c0, nx, len(cols)))
+        for k in range(c1 - c0):
+            Sk = P[k] @ Sk + Q[k]
+            S_c[k] = Sk
+        here = (sim.samp_idx > c0) & (sim.samp_idx <= c1)
+        S_samp[here] = S_c[sim.samp_idx[here] - c0 - 1]
     ns_ = len(sim.samp_idx)
     Yx, Yz = fns.yj(X[:, sim.samp_idx], z, sharp, d.t_s)
     nch = Yx.shape[1]
-    Jd = (Yx @ S_at[sim.samp_idx] + Yz @ Ba).reshape(ns_ * nch, len(cols))
+    Jd = (Yx @ S_samp + Yz @ Ba).reshape(ns_ * nch, len(cols))
     Jr = np.zeros((len(rn.obs_idx), Bz.shape[1]))
     Jr[:, cols] = Jd[rn.obs_idx] / rn.sig_vec[:, None]  # (sample, channel) rows
     return Jr

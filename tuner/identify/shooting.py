@@ -53,20 +53,21 @@ def level_basis(prob: Problem) -> np.ndarray:
 
 def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 40,
           rel_tol: float = 1e-6, wall_s: float | None = None, coarse_first: bool = True,
-          log: Callable[[str], None] | None = None) -> Polish:
+          coarse_max_iter: int | None = None, log: Callable[[str], None] | None = None
+          ) -> Polish:
     """Levenberg-Marquardt from ``z0`` on the simulated residuals. With ``coarse_first`` the
     tables first move as a whole (``level_basis``: a few levels instead of dozens of nodes,
     where a friction table and the counterweights trade against each other), then every
     parameter is free from there. Converged when a full Gauss-Newton step would lower the
     cost by less than ``rel_tol`` of it (far below one chi-square unit); stopped after
-    ``max_iter`` Jacobians or ``wall_s`` seconds."""
+    ``max_iter`` Jacobians (the coarse stage: ``coarse_max_iter``) or ``wall_s`` seconds."""
     t0 = time.perf_counter()
     z = np.asarray(z0, float)
     iters = 0
     if coarse_first:
         B = level_basis(prob)
         if B.shape[1] < prob.n_z:
-            c = _lm(prob, z, sharp, B, max_iter, 1e-4, wall_s, log)
+            c = _lm(prob, z, sharp, B, coarse_max_iter or max_iter, 1e-4, wall_s, log)
             if np.isfinite(c.cost):
                 z, iters = c.z, c.iterations
                 if log:
