@@ -66,6 +66,9 @@ def register(sub) -> None:
     p.add_argument("--multiplier-step", type=float, default=0.5, metavar="S",
                    help="with engine_multiplier free: multiplier table nodes every S seconds "
                         "(0: keep the car's table; default: %(default)s)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="a joint fit of several runs simulates them in N processes "
+                        "(default: one per core; 1: all in this process)")
     p.set_defaults(func=run)
 
 
@@ -155,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
                         f"together, or one timeslip on its own (a joint fit of both is not "
                         f"supported)")
     groups = parse_groups(args.free or "clutch_mu,aero")
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: expected 1 or more processes")
     window = _window(args.window)
     sigma = _sigma(args.sigma)
     log = (lambda s: print(s, file=sys.stderr)) if args.json else print
@@ -164,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
                       intervals_per_s=args.intervals_per_s, degree=args.degree,
                       hessian=args.hessian, max_rate_hz=args.max_rate_hz,
                       max_iter=args.max_iter, multiplier_step_s=args.multiplier_step or None,
-                      skip_start_s=max(0.0, args.skip_start), log=log)
+                      skip_start_s=max(0.0, args.skip_start), workers=args.workers, log=log)
     except RuntimeError as exc:  # CasADi / IPOPT internal failure
         raise SolverError(f"the solver failed: {str(exc).splitlines()[-1]}") from None
     if args.json:
