@@ -404,7 +404,7 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
         its = min(max_iter, WINDOW_STAGE_MAX_ITER)
         st = solve.solve(sub, hessian=hessian, homotopy=(), max_iter=its, log=log,
                          w0=warm_start(sub, z_stage), wall_s=budget / 3,
-                         iter_budget=2 * its)
+                         iter_budget=2 * its, extend=False)
         if log:
             log(f"  window to {t_stop:g} s: {st.status}, cost {st.cost_collocation:.6g}")
         if np.all(np.isfinite(st.w[: sub.n_z])) and st.stages and np.isfinite(

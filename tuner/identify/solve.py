@@ -23,6 +23,12 @@ HOPELESS_COST = 20.0  # cost per observation after Gauss-Newton beyond which pol
 # made the growing-window stages stop at different points under load and the fit end in
 # another basin. The wall caps are only a safety net against a pathological stage.
 COLLOCATION_MAX_ITER = 25  # IPOPT iterations of all stages of one solve() together
+# ... extended, at most EXTEND_MAX times by COLLOCATION_MAX_ITER more, while the exact-Hessian
+# stage ends on its iteration limit with the cost still falling by more than EXTEND_REL over
+# its iterations (camp11 of the campaign stopped at 847 after falling from 1023 in 17
+# iterations; single shooting from there did not converge in 60 Jacobians) [ours]
+EXTEND_MAX = 2
+EXTEND_REL = 0.01
 STAGE_WALL_S = 300.0  # safety net: IPOPT wall-time cap per stage
 COLLOCATION_WALL_S = 900.0  # safety net: all stages together; then single shooting (fit.py)
 
@@ -353,7 +359,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
           (8.0, 3.0, 1.0), sharpness: model.Sharpness | None = None, max_iter: int = 150,
           gn_iter: int = 8, log: Callable[[str], None] | None = print,
           w0: np.ndarray | None = None, wall_s: float = COLLOCATION_WALL_S,
-          iter_budget: int = COLLOCATION_MAX_ITER) -> Solution:
+          iter_budget: int = COLLOCATION_MAX_ITER, extend: bool = True) -> Solution:
     """Direct solve at the target sharpness (default: ``Sharpness.collocation()``, the widths
     the mesh resolves); if it fails, walk ``homotopy`` (width factors, widest first)
     warm-starting each stage from the last.
@@ -367,7 +373,8 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     Every stage honours ``max_iter`` and what is left of ``iter_budget`` (IPOPT iterations
     of all stages; deterministic), and a wall-time safety cap (``STAGE_WALL_S``, and what is
     left of ``wall_s``); a failed homotopy stage does not end the homotopy: the next, sharper
-    stage starts from the last point that converged."""
+    stage starts from the last point that converged. With ``extend``, an exact-Hessian stage
+    that ends on the iteration limit while its cost still falls goes on (``EXTEND_MAX``)."""
     t0 = time.perf_counter()
     solvers: dict[str, ca.Function] = {}
 
@@ -388,8 +395,10 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     def left() -> float:
         return wall_s - (time.perf_counter() - t0)
 
+    budget = [iter_budget]
+
     def iters_left() -> int:
-        return iter_budget - sum(x.iterations for x in sol.stages)
+        return budget[0] - sum(x.iterations for x in sol.stages)
 
     def spent() -> bool:
         return left() <= 5.0 or iters_left() <= 0
@@ -429,7 +438,19 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                 log(f"  Gauss-Newton ended far from a fit (cost {stg.cost:.4g} for "
                     f"{prob.n_data} observations): no exact-Hessian polish")
             return stg, w, lam
-        return run("exact", factor, w, lam, lamx)[:3]
+        before = stg.cost
+        stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
+        for _ in range(EXTEND_MAX if extend else 0):  # still falling at the iteration limit: go on
+            if not (stg.status == "Maximum_Iterations_Exceeded" and np.isfinite(stg.cost)
+                    and stg.cost < (1.0 - EXTEND_REL) * before) or left() <= 5.0:
+                break
+            budget[0] += iter_budget
+            if log:
+                log(f"  the cost still falls ({before:.6g} -> {stg.cost:.6g}): "
+                    f"{iter_budget} more IPOPT iterations")
+            before = stg.cost
+            stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
+        return stg, w, lam
 
     s, w, lam = stage(1.0, w_start)
     if not s.success and w0 is None and "w0_data" in prob.extras and not spent():
