@@ -150,6 +150,32 @@ def test_sigint_stops_a_fit_and_it_writes_nothing(tmp_path):
     print(f"\nfit stopped in {took_s:.2f} s")
 
 
+def test_sigint_stops_a_joint_fit_and_its_worker_processes(tmp_path):
+    """A joint fit simulates its runs in forked worker processes: Ctrl-C ends the command and
+    every worker, and writes nothing."""
+    out = tmp_path / "fitted.toml"
+    ref02 = REF01.parent / "ref02_reading_heavy_primaries.csv"
+    mark = f"tuner-joint-interrupt-{os.getpid()}-{time.time_ns()}"  # inherited by the workers
+    proc = tuner("fit", str(REF01), str(ref02), "--free", "aero,timers", "--workers", "2",
+                 "--out", str(out), env={**os.environ, "TUNER_TEST_MARK": mark})
+    t0 = time.monotonic()
+    for line in proc.stdout:  # the workers are forked and the shooting steps
+        if line.lstrip().startswith("shooting step"):
+            break
+        assert time.monotonic() - t0 < 120
+    time.sleep(0.5)
+    assert proc.poll() is None, "the fit ended before the signal"
+    assert len(marked(mark)) == 3, "not the command and its two workers"
+    _, err, took_s = interrupt(proc)
+    assert proc.returncode == 130, err
+    assert took_s < 2.0, f"{took_s:.2f} s to stop"
+    assert one_line(err, "fit") == "tuner fit: interrupted"
+    time.sleep(0.5)
+    assert not marked(mark), "a worker process of the joint fit is still running"
+    assert not list(tmp_path.glob("fitted*"))
+    print(f"\njoint fit stopped in {took_s:.2f} s")
+
+
 @pytest.mark.skipif(not REF01.is_file(), reason="reference runs not generated")
 def test_sigint_stops_a_batch_and_its_cluster(tmp_path):
     job = tmp_path / "t.batch.toml"

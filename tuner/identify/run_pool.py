@@ -45,11 +45,13 @@ def attached(prob: Problem, workers: int) -> Iterator[RunPool | None]:
         return
     pool = RunPool(prob, workers)
     prob.extras["run_pool"] = pool
+    done = False
     try:
         yield pool
+        done = True
     finally:
         prob.extras.pop("run_pool", None)
-        pool.close()
+        pool.close(wait=done)  # interrupted or failed: the workers are killed at once
 
 
 def _serve(prob: Problem, conn, runs: list[int]) -> None:
@@ -147,14 +149,15 @@ class RunPool:
             raise RuntimeError("a run's simulation failed at a point it had simulated")
         return rows
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers: asked to (``wait``), else killed (one may be mid-answer)."""
         for k, conn in enumerate(self.conns):
             with contextlib.suppress(OSError):
-                if self.alive[k]:
+                if self.alive[k] and wait:
                     conn.send(("stop",))
             conn.close()
         for proc in self.procs:
-            proc.join(timeout=2.0)
+            proc.join(timeout=2.0 if wait else 0.0)
             if proc.is_alive():
                 proc.kill()
                 proc.join()
