@@ -48,6 +48,14 @@ def test_fit_json_out_and_report(tmp_path):
     fitted = model.ParameterSet.load(car=out, setup=setup)
     assert fitted.setup["timers"]["fire_s"][0] == pytest.approx(
         res["params"]["setup.timers.fire_s[1]"], rel=1e-5)
+    # the car's uncertainty beside it: the shared car parameters only, the fit's errors
+    import pandas as pd
+
+    post = pd.read_parquet(tmp_path / "fitted.posterior.parquet").set_index("name")
+    assert "car.aero.drag_coefficient" in post.index
+    assert not any(n.startswith("setup.") for n in post.index)  # the run's, not the car's
+    assert post.loc["car.aero.drag_coefficient", "stderr"] == pytest.approx(
+        res["stderr"]["car.aero.drag_coefficient"], rel=1e-9)
     for f in ("fit_ref01_santa_pod_baseline.png", "residuals_ref01_santa_pod_baseline.png",
               "parameters.csv", "parameters.md", "fit.json", "correlation.png"):
         assert (rep / f).is_file(), f

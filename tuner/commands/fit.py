@@ -189,8 +189,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         res.write_car(args.out, groups=",".join(groups))
         setups = res.write_setups(args.out, groups=",".join(groups))
+        from ..identify import posterior
+
+        try:  # the car's uncertainty beside it (no car parameter free: none)
+            post = str(posterior.write(res, args.out))
+        except UserError as exc:
+            post = f"none ({exc})"
         if not args.json:
-            print(f"fitted car written to {args.out}; fitted setups: "
+            print(f"fitted car written to {args.out}; its posterior: {post}; fitted setups: "
                   + ", ".join(str(s_) for s_ in setups))
     return 0
 
