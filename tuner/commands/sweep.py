@@ -72,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
         print(dumps({k: summary[k] for k in (
             "study", "study_version", "best", "top", "baseline", "gain_s", *COUNT_KEYS,
             "wall_s", "n_new_trials", "objective", "conditions", "importances", "files",
-            "notes")} | ({"binding_limit": summary["binding_limit"]}
+            "notes", "robust")} | ({"binding_limit": summary["binding_limit"]}
                          if "binding_limit" in summary else {})))
     else:
         print(report_text(summary, units_of(args)))
@@ -93,13 +93,20 @@ def report_text(summary: dict, units: Units = "race") -> str:
              f"{air_summary(c['air'], units)}; objective {summary['objective']}"
              + (f" to {summary['target_s']:g} s" if summary["target_s"] is not None else "")
              + (f" and {summary['second_objective']}" if summary["second_objective"] else ""),
-             "", "top setups (m: margin to each limit, positive inside):", table(summary, units)]
+             "", "top setups (m: margin to each limit, positive inside):"
+             if not summary.get("robust") else
+             "top setups (increments and margins m: of the point estimate; objective and "
+             "P all: over the draws):", table(summary, units)]
     if summary.get("importances"):
         imp = ", ".join(f"{k} {v:.2f}" for k, v in summary["importances"].items())
         lines += ["", f"parameter importances (PED-ANOVA): {imp}"]
     if summary.get("pareto"):
         lines += [f"Pareto front (time vs {summary['second_objective']}): trials "
                   f"{summary['pareto']}"]
+    if summary.get("robust"):
+        from ..search.robust_report import text as robust_text
+
+        lines += robust_text(summary["robust"], summary["objective"])
     files = summary.get("files", {})
     if "best_setup" in files:
         lines += ["", f"best setup: {files['best_setup']} (tuner simulate --setup FILE)"]
@@ -108,6 +115,7 @@ def report_text(summary: dict, units: Units = "race") -> str:
         lines += ["", "no setup stayed inside every limit: nothing recommended"]
         if summary.get("binding_limit"):
             lines.append(binding_text(summary["binding_limit"]))
-    lines += [f"plots: {files.get('history_plot')}, {files.get('pareto_plot')}"]
+    lines += ["plots: " + ", ".join(str(files[k]) for k in ("history_plot", "pareto_plot",
+                                                             "robust_plot") if k in files)]
     lines += [f"note: {n}" for n in summary.get("notes", [])]
     return "\n".join(lines)

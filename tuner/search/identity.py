@@ -57,6 +57,18 @@ def fingerprint(study: Study, base: ParameterSet) -> dict[str, Any]:
         if r.timers:
             fields["timers"] = list(r.timers)
         s.update({f"space.{key}.{f}": v for f, v in fields.items()})
+    rb = study.robust
+    if rb is not None:  # the draws and what they are drawn from
+        from ..identify.posterior import path_for
+
+        s.update({"robust.samples": rb.samples, "robust.chance": rb.chance,
+                  "robust.objective": rb.objective, "robust.seed": rb.seed})
+        s.update({f"conditions.spread.{k}": v for k, v in sorted(rb.spread.items())})
+        try:
+            s["robust.posterior_sha256"] = hashlib.sha256(
+                path_for(rb.posterior).read_bytes()).hexdigest()
+        except OSError:
+            s["robust.posterior_sha256"] = None
     params = _flatten(base.to_docs(), "")
     return json.loads(json.dumps({"study": s, "params": params}, sort_keys=True))
 

@@ -94,6 +94,7 @@ class Objective:
         self.n_simulated = 0  # setups this process simulated
         self.duplicates: set[int] = set()  # numbers of its duplicate trials
         self._tag = worker_tag()
+        self._robust = None  # (posterior, draws) of a robust study, loaded on first use
 
     @property
     def limits(self) -> dict[str, float]:
@@ -127,6 +128,8 @@ class Objective:
 
     def evaluate_params(self, params: dict[str, float]) -> dict[str, Any]:
         """Objective values, metrics, margins, constraints (and error) of one parameter set."""
+        if self.study.robust is not None:
+            return self.evaluate_robust(params)
         warnings: list[str] = []
         try:
             ps = self.space.apply(params)
@@ -158,6 +161,43 @@ class Objective:
         return {"values": values, "metrics": {k: _clean(metrics[k]) for k in REPORTED
                                               if k in metrics},
                 "margins": margins, "constraints": constraints, "flags": warnings}
+
+
+    def evaluate_robust(self, params: dict[str, float]) -> dict[str, Any]:
+        """A robust study's trial (``robust.py``): the objective over the study's draws, a
+        limit's constraint ``chance - P(inside)``; metrics and margins of the point estimate
+        (the fitted car on the nominal day) beside them."""
+        from . import robust
+
+        rb = self.study.robust
+        if self._robust is None:
+            post = robust.load_posterior(self.study)
+            self._robust = (post, robust.draws(self.study, post))
+        post, d = self._robust
+        try:
+            ps = self.space.apply(params)
+        except ModelInputError as exc:
+            msg = str(exc).splitlines()[0]
+            return {"values": [PENALTY_S], "error": msg, "metrics": {}, "margins": {},
+                    "constraints": dict.fromkeys([*self.limits, "finish"], FAILED_VIOLATION)}
+        shake = self.shake is not None
+        out = robust.evaluate(ps, post, d, self.metric, self.limits, shake, PENALTY_S,
+                              rb.quantile)
+        point = robust.run_metrics(ps, shake)
+        margins = margins_of(point, self.limits)[0] if point is not None else {}
+        constraints = robust.constraints(out["p_inside"], rb.chance)
+        # the finish: every draw must reach it as often as the limits must hold
+        constraints["finish"] = rb.chance - out["n_finished"] / len(d.dz)
+        value = out["objective"]
+        if self.study.target_s is not None:
+            value = abs(value - self.study.target_s)
+        point_value = (point or {}).get(self.metric, math.nan)
+        out["point"] = {"value": _clean(point_value), "margins": margins,
+                        "inside": all(v >= 0.0 for v in margins.values()) and bool(margins)
+                        or (not self.limits and point is not None)}
+        return {"values": [value], "robust": out,
+                "metrics": {k: _clean(point[k]) for k in REPORTED if point and k in point},
+                "margins": margins, "constraints": constraints, "flags": []}
 
 
 def margins_of(metrics: dict[str, float], limits: dict[str, float]

@@ -20,7 +20,7 @@ from ..plausibility import flags
 from ..units import air_summary
 from .conditions import describe
 from .identity import IDENTITY_SHA_ATTR
-from .objective import REPORTED, feasible, margins_of, run_of
+from .objective import PENALTY_S, REPORTED, feasible, margins_of, run_of
 from .runner import Context
 from .setups import Setups, is_duplicate, unique
 from .study_file import LIMITS
@@ -63,7 +63,9 @@ def entry(ctx: Context, t: FrozenTrial, rank: int) -> dict[str, Any]:
             "increments_s": {k: m[k] for k in INCREMENTS if m.get(k) is not None},
             "speeds_mph": {k: m[k] for k in SPEEDS if m.get(k) is not None},
             "metrics": m, "margins": dict(run.get("margins", {})),
-            "violations": dict(run.get("constraints", {})), "flags": list(run.get("flags", []))}
+            "violations": dict(run.get("constraints", {})), "flags": list(run.get("flags", [])),
+            **({"robust": {k: v for k, v in run["robust"].items() if k != "values"}}
+               if "robust" in run else {})}
 
 
 def summarize(ctx: Context, st: optuna.Study, wall_s: float) -> dict[str, Any]:
@@ -84,7 +86,16 @@ def summarize(ctx: Context, st: optuna.Study, wall_s: float) -> dict[str, Any]:
         **counts(st), **space_counts(ctx, st), "wall_s": wall_s,
         "pareto": [t.number for t in pareto_front(order)] if ctx.study.multi_objective else [],
         "output": str(ctx.output),
+        "robust": _trade(ctx, st),
     }
+
+
+def _trade(ctx: Context, st: optuna.Study) -> dict[str, Any] | None:
+    if ctx.study.robust is None:
+        return None
+    from . import robust_report
+
+    return robust_report.trade(ctx, st)
 
 
 def counts(st: optuna.Study) -> dict[str, int]:
@@ -169,6 +180,8 @@ def baseline_lines(summary: dict[str, Any]) -> list[str]:
 def baseline_run(ctx: Context) -> dict[str, Any]:
     """The study's baseline setup on its conditions, judged as a trial is: objective
     values, metrics, margins and plausibility flags (a gain is quoted against it)."""
+    if ctx.study.robust is not None:  # judged as a robust trial is: over the study's draws
+        return _robust_baseline(ctx)
     try:
         if ctx.evaluate is None:
             sim = simulate(ctx.space.base)  # interpreted: this process never compiles
@@ -186,6 +199,27 @@ def baseline_run(ctx: Context) -> dict[str, Any]:
     return {"values": [value] if math.isfinite(value) else None,
             "metrics": {k: json_safe(metrics[k]) for k in REPORTED if k in metrics},
             "margins": margins, "flags": lines}
+
+
+def _robust_baseline(ctx: Context) -> dict[str, Any]:
+    """The baseline setup of a robust study over the study's draws (the gain is quoted on
+    the same objective), with its point estimate's metrics and margins."""
+    from . import robust
+    from .objective import Objective
+
+    limits = Objective(ctx.study, ctx.space, ctx.metric).limits
+    post = robust.load_posterior(ctx.study)
+    shake = "shake_margin_min" in limits
+    out = robust.evaluate(ctx.space.base, post, robust.draws(ctx.study, post), ctx.metric,
+                          limits, shake, PENALTY_S, ctx.study.robust.quantile)
+    point = robust.run_metrics(ctx.space.base, shake)
+    value = out["objective"]
+    if ctx.study.target_s is not None:
+        value = abs(value - ctx.study.target_s)
+    return {"values": [value],
+            "metrics": {k: json_safe(point[k]) for k in REPORTED if point and k in point},
+            "margins": margins_of(point, limits)[0] if point else {}, "flags": [],
+            "robust": {k: out[k] for k in ("p_inside", "p_all", "increments", "objective")}}
 
 
 def write_best_setup(ctx: Context, best: dict[str, Any], path: Path) -> Path:
@@ -303,6 +337,13 @@ def write_outputs(ctx: Context, st: optuna.Study, summary: dict[str, Any]) -> di
     label = ctx.metric if ctx.study.target_s is None else f"|{ctx.metric} - target| (s)"
     files["history_plot"] = str(plot_history(st, out / "history.png", label))
     files["pareto_plot"] = str(plot_pareto(st, out / "pareto.png", label))
+    if summary.get("robust"):
+        from . import robust_report
+
+        files["robust_plot"] = str(robust_report.plot(summary["robust"], out / "robust.png",
+                                                      ctx.metric))
+    else:
+        (out / "robust.png").unlink(missing_ok=True)
     summary["importances"] = importances(ctx, st)
     summary["files"] = files
     write_json(summary, out / "summary.json")
@@ -339,7 +380,9 @@ def table(summary: dict[str, Any], units: str = "race") -> str:
     param_keys = list(top[0]["params"])
     cols = _MARGIN_COLUMNS["si" if units == "si" else "race"]
     second = summary.get("second_objective")
+    robust = "robust" in top[0]
     head = (["#", "trial"] + [k[3:-2] for k in inc_keys] + ([second] if second else [])
+            + (["objective", "P all"] if robust else [])
             + [p.replace("_added_mass_g", " g")
             .replace("_fire_ms", " ms").replace("_gap_ms", " gap").replace(
             "_catalogue_index", " idx") for p in param_keys]
@@ -349,6 +392,7 @@ def table(summary: dict[str, Any], units: str = "race") -> str:
         row = [str(e["rank"]), str(e["trial"])]
         row += [f"{e['increments_s'][k]:.3f}" for k in inc_keys]
         row += [_num(e["values"][1])] if second else []
+        row += [f"{e['values'][0]:.3f}", f"{e['robust']['p_all']:.0%}"] if robust else []
         row += [_num(e["params"][p]) for p in param_keys]
         row += [_num(e["margins"][k] * cols.get(k, (k, 1.0))[1]) for k in margin_keys]
         rows.append(row)

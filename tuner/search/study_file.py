@@ -20,6 +20,12 @@ one line naming the file and the dotted key. Sections (only ``study`` and ``spac
 - ``[sampler]`` kind (tpe, random, nsga2), seed, n_startup_trials, multivariate
 - ``[budget]`` trials (distinct setups to try, the total across workers and reruns; never
   more than the space holds), workers, top
+- ``[robust]`` (chance-constrained search, ``robust.py``) posterior (a fitted car file with
+  its ``.posterior.parquet`` beside it: the car of the study), samples, chance, objective
+  (``mean`` or a quantile ``q50`` ... ``q99``), seed (the draws, the same for every trial);
+  with ``[conditions.spread]``: standard deviations of tomorrow's conditions,
+  grip_factor_sd, temperature_K_sd or temperature_F_sd, pressure_Pa_sd or pressure_inHg_sd,
+  relative_humidity_sd
 """
 
 from __future__ import annotations
@@ -76,6 +82,31 @@ class Range:
 
 
 @dataclass(frozen=True)
+class Robust:
+    """The ``[robust]`` section: the car's posterior, the draws and the chance to hold."""
+
+    posterior: str  # the fitted car file (its posterior beside it)
+    samples: int
+    chance: float
+    objective: str  # "mean" or "qNN"
+    seed: int
+    spread: dict[str, float] = field(default_factory=dict)  # SI standard deviations
+
+    @property
+    def quantile(self) -> float | None:
+        return None if self.objective == "mean" else int(self.objective[1:]) / 100.0
+
+
+#: spread key -> (SI quantity, factor to SI)
+SPREAD_KEYS = {"grip_factor_sd": ("grip_factor", 1.0),
+               "temperature_K_sd": ("temperature_K", 1.0),
+               "temperature_F_sd": ("temperature_K", 5.0 / 9.0),
+               "pressure_Pa_sd": ("pressure_Pa", 1.0),
+               "pressure_inHg_sd": ("pressure_Pa", 3386.389),
+               "relative_humidity_sd": ("relative_humidity", 1.0)}
+
+
+@dataclass(frozen=True)
 class Study:
     """A parsed, checked study file. Paths are resolved against the file's folder."""
 
@@ -101,6 +132,7 @@ class Study:
     workers: int
     top: int
     extra: dict[str, Any] = field(default_factory=dict)
+    robust: Robust | None = None
 
     @property
     def multi_objective(self) -> bool:
@@ -219,7 +251,8 @@ def load_study(path: str | Path) -> Study:
     st.done(("name", "description"))
 
     car = root.sub("car")
-    car_file = _file_ref(path, car.get("car", str, "lex_joon_top_fuel"))
+    car_given = car.get("car", str, None)
+    car_file = _file_ref(path, car_given or "lex_joon_top_fuel")
     setup = car.get("setup", str, None)
     car.done(("car", "setup"))
 
@@ -246,7 +279,8 @@ def load_study(path: str | Path) -> Study:
             air["relative_humidity"] = a.get("relative_humidity", float, 0.0, lo=0.0, hi=1.0)
             a.done(("density_kg_m3", "temperature_K", "pressure_Pa", "relative_humidity")
                    + RACE_AIR_KEYS)
-    cond.done(("track", "distance_ft", "grip_factor", "air"))
+    spread = _spread(cond.sub("spread")) if "spread" in cond.table else None
+    cond.done(("track", "distance_ft", "grip_factor", "air", "spread"))
 
     obj = root.sub("objective")
     finish = distance_ft or 0.0
@@ -291,14 +325,57 @@ def load_study(path: str | Path) -> Study:
     workers = bu.get("workers", int, 1, lo=1, hi=256)
     top = bu.get("top", int, 5, lo=1, hi=100)
     bu.done(("trials", "workers", "top"))
+    robust = None
+    if "robust" in root.table:
+        robust = _robust(root.sub("robust"), path, spread or {})
+        if car_given is not None and _file_ref(path, car_given) != robust.posterior:
+            raise UserError(f"{src}: car.car: {car_given!r} is not the car of "
+                            f"robust.posterior ({robust.posterior}): give one of them")
+        car_file = robust.posterior
+        if second is not None:
+            raise UserError(f"{src}: objective.second: a robust study has one objective")
+    elif spread is not None:
+        raise UserError(f"{src}: conditions.spread: uncertain conditions need a [robust] "
+                        f"section (the car's posterior, samples, chance)")
     root.done(("study", "car", "conditions", "objective", "limits", "space", "sampler",
-               "budget"))
+               "budget", "robust"))
     return Study(path=path, name=name, description=description, car=car_file, setup=setup and
                  _file_ref(path, setup), track=track, distance_ft=distance_ft, grip_factor=grip,
                  air=air, objective_metric=metric, target_s=target, second_objective=second,
                  limits=limits, space=space, sampler=sampler, seed=seed,
                  n_startup_trials=n_startup, multivariate=multivariate, trials=trials,
-                 workers=workers, top=top)
+                 workers=workers, top=top, robust=robust)
+
+
+def _spread(r: _Reader) -> dict[str, float]:
+    """``[conditions.spread]``: standard deviations, to SI (one per quantity)."""
+    out: dict[str, float] = {}
+    for key in list(r.table):
+        if key not in SPREAD_KEYS:
+            continue
+        quantity, factor = SPREAD_KEYS[key]
+        if quantity in out:
+            raise r._err(key, f"the spread of {quantity} is given twice: keep one")
+        hi = {"grip_factor": 0.5, "relative_humidity": 0.5, "temperature_K": 30.0,
+              "pressure_Pa": 10000.0}[quantity] / factor
+        out[quantity] = r.get(key, float, lo=0.0, hi=hi) * factor
+    r.done(tuple(SPREAD_KEYS))
+    return out
+
+
+def _robust(r: _Reader, study_path: Path, spread: dict[str, float]) -> Robust:
+    post = _file_ref(study_path, r.get("posterior", str))
+    samples = r.get("samples", int, 32, lo=4, hi=4096)
+    chance = r.get("chance", float, 0.9, lo=0.5, hi=0.999)
+    objective = r.get("objective", str, "mean")
+    if objective != "mean" and not (len(objective) == 3 and objective[0] == "q"
+                                    and objective[1:].isdigit() and 50 <= int(objective[1:]) <= 99):
+        raise r._err("objective", f"{objective!r} is not 'mean' or a quantile q50 ... q99")
+    seed = r.get("seed", int, 0, lo=0)
+    r.done(("posterior", "samples", "chance", "objective", "seed"))
+    if not Path(post).is_file():
+        raise r._err("posterior", f"{post}: no such fitted car file")
+    return Robust(post, samples, chance, objective, seed, dict(spread))
 
 
 def _file_ref(study_path: Path, ref: str) -> str:

@@ -96,3 +96,37 @@ def test_cli_gives_one_line_and_exit_2(tmp_path, capsys, text):
 def test_missing_study_file(tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "nope.toml")]) == 2
     assert "no such study file" in capsys.readouterr().err
+
+
+FITTED = ROOT / "datasets" / "fitted" / "ref01_fitted.toml"
+ROBUST = f'[robust]\nposterior = "{FITTED}"\n'
+
+
+def test_a_robust_section_reads_its_car_and_spread(tmp_path):
+    st = load_study(write(tmp_path, MINIMAL + ROBUST + "samples = 16\nobjective = 'q90'\n"
+                          "[conditions.spread]\ntemperature_F_sd = 9.0\ngrip_factor_sd = 0.02\n"))
+    rb = st.robust
+    assert st.car == str(FITTED) and rb.posterior == str(FITTED)  # the posterior's car
+    assert (rb.samples, rb.chance, rb.quantile, rb.seed) == (16, 0.9, 0.9, 0)
+    assert rb.spread == pytest.approx({"temperature_K": 5.0, "grip_factor": 0.02})
+
+
+@pytest.mark.parametrize("extra, key, words", [
+    (ROBUST + "chance = 1.2\n", "robust.chance", "outside"),
+    (ROBUST + "objective = 'median'\n", "robust.objective", "quantile"),
+    (ROBUST + "samples = 2\n", "robust.samples", "outside"),
+    (ROBUST + "draws = 3\n", "robust.draws", "unknown key"),
+    ('[robust]\nposterior = "nowhere.toml"\n', "robust.posterior", "no such fitted car"),
+    ("[conditions.spread]\ngrip_factor_sd = 0.02\n", "conditions.spread", "[robust]"),
+    (ROBUST + "[conditions.spread]\ntemperature_F_sd = 5.0\ntemperature_K_sd = 3.0\n",
+     "conditions.spread.temperature_K_sd", "given twice"),
+    (ROBUST + "[conditions.spread]\ngrip_factor_sd = -0.1\n",
+     "conditions.spread.grip_factor_sd", "outside"),
+    (ROBUST + "[car]\ncar = 'lex_joon_top_fuel'\n", "car.car", "not the car of"),
+])
+def test_bad_robust_keys_name_file_and_key(tmp_path, extra, key, words):
+    path = write(tmp_path, MINIMAL + extra)
+    with pytest.raises(UserError) as err:
+        load_study(path)
+    msg = str(err.value)
+    assert "\n" not in msg and str(path) in msg and key in msg and words in msg, msg
