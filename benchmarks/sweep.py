@@ -15,8 +15,14 @@ fraction of asks that repeated a setup. Both loops see the same numbers: every s
 simulated once per benchmark (cached by its setup), so many seeds stay cheap. Run on an
 older checkout, "this sweep" is the sweep of that checkout (there, the budget counted asks).
 
-Usage: PYTHONPATH=. .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality]
+Robust (issue 14, ``--part robust``): trials per second of ``studies/robust_ref01.toml`` (each
+trial runs its setup on the study's draws of the fitted car and the day, and on the point
+estimate: samples + 1 runs), on one process and on two, beside the point study's rate on the
+same space (one run a trial).
+
+Usage: PYTHONPATH=. .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality|robust]
        [--trials 1000] [--sampler tpe|random] [--quality-trials 200] [--seeds 5]
+       [--robust-trials 24]
 """
 
 from __future__ import annotations
@@ -313,9 +319,50 @@ def _at(best: list[float], marks: list[int]) -> str:
     return " ".join(f"{_best_at(best, m):.4f}" for m in marks)
 
 
+def robust(args: argparse.Namespace) -> None:
+    """Robust trials per second, and the point study's on the same space and setup."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    src = root / "studies" / "robust_ref01.toml"
+    samples = tomllib.loads(src.read_text())["robust"]["samples"]
+    n = args.robust_trials
+    print(f"robust sweep throughput: {src.name}, {n} trials of {samples} draws + the point "
+          f"estimate, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} before")
+    text = src.read_text().replace('"../datasets/', f'"{root}/datasets/')
+    drop = ("[robust]", "posterior =", "samples =", "chance =", "objective =", "seed = 2026",
+            "[conditions.spread]", "temperature_F_sd", "grip_factor_sd")
+    point = "\n".join(ln for ln in text.splitlines() if not ln.startswith(drop))
+    point = point.replace("[car]\n", f'[car]\ncar = "{root}/datasets/fitted/ref01_fitted.toml"\n')
+    rates = {}
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
+        for label, body in (("robust", text), ("point", point)):
+            for workers in (1, 2):
+                study = Path(tmp) / f"{label}{workers}.toml"
+                study.write_text(body)
+                ctx = prepare(study, Options(trials=n, workers=workers,
+                                             output=Path(tmp) / f"{label}{workers}",
+                                             progress=False))
+                t0 = time.perf_counter()
+                res = run(ctx)
+                wall = time.perf_counter() - t0
+                if res.worker_errors:
+                    sys.exit(f"benchmark: {res.worker_errors}")
+                rates[(label, workers)] = res.n_new / wall
+                runs = (samples + 1) if label == "robust" else 1
+                print(f"  {label:6s} {workers} process{'es' if workers > 1 else '  '}: "
+                      f"{res.n_new} trials in {wall:6.1f} s = {res.n_new / wall:6.2f} "
+                      f"trials/s ({res.n_new * runs / wall:6.1f} runs/s)")
+    print(f"  robust trials/s with two processes: {rates[('robust', 2)]:.2f}; a robust trial "
+          f"costs {rates[('point', 2)] / rates[('robust', 2)]:.0f}x a point trial "
+          f"({samples + 1} runs against 1)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", default="all", choices=("all", "throughput", "quality"))
+    ap.add_argument("--part", default="all",
+                    choices=("all", "throughput", "quality", "robust"))
+    ap.add_argument("--robust-trials", type=int, default=24)
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--sampler", default="tpe", choices=("tpe", "random"))
     ap.add_argument("--quality-trials", type=int, default=200)
@@ -326,6 +373,8 @@ def main() -> int:
         throughput(args)
     if args.part in ("all", "quality"):
         quality(args)
+    if args.part in ("all", "robust"):
+        robust(args)
     return 0
 
 

@@ -14,6 +14,7 @@ from tuner import interrupt
 from tuner.errors import UserError
 
 from . import covariance as cov_mod
+from . import noise as noise_mod
 from . import polish as polish_mod
 from . import problem, run_pool, solve, start
 from . import shooting as shooting_mod
@@ -97,6 +98,14 @@ JOINT_SHOOTING_MIN_RUNS = 2
 # steps it reached the same optimum as uncapped (78 free: 9673.2, 40 s against 29 + 40 steps
 # and 53 s) or a lower one (31 free: 24092 against 24625) [ours, measured 2026-12-17]
 JOINT_COARSE_MAX_ITER = 5
+# One run: single shooting over the collocation's growing windows first (at most this many
+# Jacobians a window), kept only when every channel ends within SHOOT_ACCEPT_NOISE x the
+# noise the log itself shows (noise.py). On 8 campaign runs it reached the collocation's
+# cost on 5 in 9-17 s (against 22-67 s), a 7 % lower one on camp02 (the collocation had
+# left its launch out), and on camp05 one 5 % above it at 1.22x the log's noise; from the
+# prior with the launch in, 2 of 8 ended at 4-8x the cost [ours, measured 2026-12-17]
+SHOOT_STAGE_MAX_ITER = 15
+SHOOT_ACCEPT_NOISE = 1.5
 
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
@@ -209,7 +218,8 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
         prior_scale: float = 1.0, with_covariance: bool = True,
         multiplier_step_s: float | None = None, skip_start_s: float = 0.0,
         smooth_sd: float = 0.02, polish: bool = True, shooting: bool = True,
-        workers: int | None = None, log: Callable[[str], None] | None = print) -> FitResult:
+        workers: int | None = None, first: str = "shooting",
+        log: Callable[[str], None] | None = print) -> FitResult:
     """Fit the free groups to one or several runs (objects with ``name``, ``data``,
     ``window`` and optionally ``setup``, ``track``, ``car``).
 
@@ -224,7 +234,12 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     trajectory), single shooting with sensitivity Jacobians takes over from the better of
     the collocation's point and the prior (``shooting.py``); the result says which won.
     A joint fit of several runs starts with shooting over all of them, in ``workers``
-    processes (default one per core, ``run_pool.py``), and falls back to the collocation."""
+    processes (default one per core, ``run_pool.py``), and falls back to the collocation.
+    One run (``first="shooting"``): single shooting over the growing windows first, kept
+    when it ends at the log's own noise floor (``_shooting_first``); ``first="collocation"``
+    goes straight to the collocation."""
+    if first not in ("shooting", "collocation"):
+        raise UserError(f"first: {first!r} is not 'shooting' or 'collocation'")
     t0 = time.perf_counter()
     groups = parse_groups(free)
     params = [run_params(r, car) for r in runs]
@@ -245,6 +260,12 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
               prior_scale=prior_scale, with_covariance=with_covariance, smooth_sd=smooth_sd,
               polish=polish, shooting=shooting, log=log)
     z_joint = None
+    if shooting and polish and first == "shooting" and len(runs) == 1 and all(
+            win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
+        res = _shooting_first(runs, params, **kw)
+        if res is not None:
+            res.wall_s = time.perf_counter() - t0
+            return res
     if shooting and len(runs) >= JOINT_SHOOTING_MIN_RUNS:
         res, z_joint = _joint_shooting(runs, params, workers=workers, **kw)
         if res is not None:
@@ -297,21 +318,75 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
             log("  joint shooting did not converge: the collocation takes over")
         gained = np.isfinite(sh.cost) and sh.cost < sh.cost_start
         return None, (sh.z if gained else None)
+    res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, None)
+    res.method = (f"joint single shooting over {len(runs)} runs, simulated in "
+                  f"{max(n_workers, 1)} process{'es' if n_workers > 1 else ''}")
+    return res, None
+
+
+def _from_shooting(prob, sh, target, with_covariance: bool, hessian: str, t0: float,
+                   t1: float, R: np.ndarray | None) -> FitResult:
+    """The result of a converged shooting fit (``R``: its residuals, if already simulated)."""
     t2 = time.perf_counter()
     sol = solve.Solution(w=sh.w, lam_g=np.zeros(0), sharp=target, fallback=sh)
     sol.polish = sh
     cov = None
     if with_covariance:
-        R = polish_mod.simulate(prob, sh.z, target)
-        cov = cov_mod.covariance(prob, sh.w, target, J=sh.J, R=None if R is None else R[0])
+        if R is None:
+            r = polish_mod.simulate(prob, sh.z, target)
+            R = None if r is None else r[0]
+        cov = cov_mod.covariance(prob, sh.w, target, J=sh.J, R=R)
     t3 = time.perf_counter()
     res = make_result(prob, sol, cov, time.perf_counter() - t0, hessian)
-    res.method = (f"joint single shooting over {len(runs)} runs, simulated in "
-                  f"{max(n_workers, 1)} process{'es' if n_workers > 1 else ''}")
     res.problem, res.solution = prob, sol
     res.timing = {"setup_s": t1 - t0, "solve_s": t2 - t1, "polish_s": 0.0, "ipopt_s": 0.0,
                   "covariance_s": t3 - t2, "result_s": time.perf_counter() - t3}
-    return res, None
+    return res
+
+
+def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per_s, degree,
+                    hessian, max_rate_hz, max_iter, prior_scale, with_covariance, smooth_sd,
+                    log, **_) -> FitResult | None:
+    """Single shooting over the growing windows of the collocation (the launch left out
+    until the whole run), kept only when it ends at the noise floor the log itself shows
+    (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
+    launch (``LAUNCH_MISFIT_SIGMA``); else None, and the collocation fits."""
+    t0 = time.perf_counter()
+    prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
+                  max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
+                  prior_scale=prior_scale, smooth_sd=smooth_sd)
+    if log:
+        log(f"fit: {len(runs)} run, {prob.n_z} free parameters, {prob.n_data} observations: "
+            f"single shooting over growing windows first")
+    target = problem.sharpness_vector(model.Sharpness())
+    t_end = max(rn.data.window[1] for rn in prob.runs)
+    stages = [(LAUNCH_LAST_S, w, SHOOT_STAGE_MAX_ITER) for w in STAGE_WINDOWS_S
+              if w < t_end - 0.3]
+    t1 = time.perf_counter()
+    sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
+                               max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log)
+    sh.label = "single shooting over growing windows (sensitivity LM)"
+    if log:
+        log(sh.line())
+    r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
+    if r is None:
+        if log:
+            log("  shooting did not converge: the collocation fits")
+        return None
+    worst, where = noise_mod.misfit_over_noise(prob, r[0])
+    launch, lwhere = _launch_misfit(prob, r[0])
+    why = (f"{where} at {worst:.2f}x the noise the log shows" if worst > SHOOT_ACCEPT_NOISE
+           else f"the launch missed by {launch:.1f} sigma RMS ({lwhere})"
+           if launch > LAUNCH_MISFIT_SIGMA else "")
+    if why:
+        if log:
+            log(f"  shooting ends off the noise floor ({why}): the collocation fits")
+        return None
+    res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
+    res.method = (f"single shooting over growing windows (every channel within "
+                  f"{worst:.2f}x the noise the log shows)")
+    res.launch_fitted = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
+    return res
 
 
 def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,

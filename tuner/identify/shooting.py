@@ -80,18 +80,55 @@ def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 4
     return out
 
 
-def data_mask(prob: Problem, t_end_s: float | None) -> np.ndarray | None:
-    """Weights of the residual rows that keep the data up to ``t_end_s`` (and every prior
-    and smoothness row); None for all the data."""
-    if t_end_s is None:
+def data_mask(prob: Problem, t_end_s: float | None, t_start_s: float | None = None
+              ) -> np.ndarray | None:
+    """Weights of the residual rows that keep the data from ``t_start_s`` to ``t_end_s``
+    (and every prior and smoothness row); None for all the data."""
+    if t_end_s is None and t_start_s is None:
         return None
     parts = []
     for rn in prob.runs:
         nch = rn.data.y.shape[0]
         t_obs = rn.data.t_s[rn.obs_idx // nch]
-        parts.append((t_obs <= t_end_s).astype(float))
+        keep = np.ones(len(t_obs), bool)
+        if t_end_s is not None:
+            keep &= t_obs <= t_end_s
+        if t_start_s is not None:
+            keep &= t_obs >= t_start_s
+        parts.append(keep.astype(float))
     n_rest = prob.n_z + prob.smooth_rows.shape[0]
     return np.concatenate([*parts, np.ones(n_rest)])
+
+
+def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, float | None,
+                                                                   int]],
+             *, coarse_max_iter: int = 5, max_iter: int = 60,
+             log: Callable[[str], None] | None = None) -> Polish:
+    """Levenberg-Marquardt over growing data windows, from the prior: ``stages`` of
+    (t_start, t_end, Jacobians) each start from the last one's point (the first with the
+    tables as levels for ``coarse_max_iter`` steps), then all the data for ``max_iter``
+    Jacobians. The result is the last stage's."""
+    t0 = time.perf_counter()
+    z = np.zeros(prob.n_z)
+    steps = 0
+    for k, (a, b, its) in enumerate(stages):
+        m = data_mask(prob, b, a)
+        if k == 0:
+            B = level_basis(prob)
+            if B.shape[1] < prob.n_z:
+                c = _lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
+                if np.isfinite(c.cost):
+                    z, steps = c.z, steps + c.iterations
+        c = _lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m)
+        if np.isfinite(c.cost):
+            z, steps = c.z, steps + c.iterations
+        if log:
+            log(f"  shooting, window {a or 0:g}-{b:g} s: cost {c.cost:.6g} in "
+                f"{c.iterations} steps")
+    out = _lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
+    out.iterations += steps
+    out.wall_s = time.perf_counter() - t0
+    return out
 
 
 def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
