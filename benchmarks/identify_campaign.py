@@ -5,8 +5,9 @@ setups and days, the crew's sheet with its errors in the sidecar).
 For every run both methods start from the same prior (the car file and the sheet) with the
 same residuals, priors and bounds:
 
-- product: ``tuner.identify.fit.fit`` (growing windows, Radau collocation, polish on the
-  simulated model, single shooting when the collocation fails);
+- product: ``tuner.identify.fit.fit`` (single shooting over growing windows, kept when it
+  ends at the noise the log itself shows; else growing windows of Radau collocation, polish
+  on the simulated model, single shooting when the collocation fails);
 - peer: what a competent user would write with the same tools: Levenberg-Marquardt on the
   simulated residuals from the prior, the same forward-sensitivity Jacobians, refreshed at
   every step (``tuner.identify.shooting`` without the tables-as-levels stage).

@@ -41,12 +41,17 @@ def runs():
     return clean, rung
 
 
-def test_a_launch_the_model_follows_is_fitted(runs):
+@pytest.mark.parametrize("first, method", [
+    ("shooting", "single shooting over growing windows"),
+    ("collocation", "the launch added last")])
+def test_a_launch_the_model_follows_is_fitted(runs, first, method):
+    """Either way in: shooting over growing windows (the launch in the last), or the
+    collocation's growing windows, then the launch added by LM."""
     clean, _ = runs
-    res = fit([clean], GROUPS, **KW)
+    res = fit([clean], GROUPS, first=first, **KW)
     assert res.success, res.status
     assert res.launch_fitted is True
-    assert "the launch added last" in res.method
+    assert method in res.method, res.method
     assert res.runs[0].measured["time_s"].min() < 0.06  # the launch's samples are in the fit
     assert not any(w.startswith("the launch") for w in res.warnings)
 
