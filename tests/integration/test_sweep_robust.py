@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tuner.commands.sweep import sweep
+from tuner.commands.sweep import report_text, sweep
 from tuner.search import Options
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,3 +91,6 @@ def test_the_trade_is_written(summary):
     files = summary["files"]
     assert Path(files["robust_plot"]).is_file()
     assert Path(files["best_setup"]).is_file()
+    text = report_text(summary)
+    assert "the safety costs" in text and "P(every limit holds)" in text
+    assert "top setups over the draws" in text

@@ -106,7 +106,16 @@ def report_text(summary: dict, units: Units = "race") -> str:
     if summary.get("robust"):
         from ..search.robust_report import text as robust_text
 
-        lines += robust_text(summary["robust"], summary["objective"])
+        metric = summary["objective"]
+        lines += ["", f"top setups over the draws: {metric} mean (10-90 %), and how often "
+                      "each limit holds"]
+        for e in (e for e in summary["top"] if "robust" in e):
+            band = e["robust"]["increments"].get(metric)
+            ps = ", ".join(f"{k} {v:.0%}" for k, v in e["robust"]["p_inside"].items())
+            lines.append(f"  #{e['rank']} trial {e['trial']}: "
+                         + (f"{band['mean']:.3f} ({band['q10']:.3f}-{band['q90']:.3f}) s; "
+                            if band else "") + ps)
+        lines += robust_text(summary["robust"], metric)
     files = summary.get("files", {})
     if "best_setup" in files:
         lines += ["", f"best setup: {files['best_setup']} (tuner simulate --setup FILE)"]

@@ -63,7 +63,8 @@ def fingerprint(study: Study, base: ParameterSet) -> dict[str, Any]:
 
         s.update({"robust.samples": rb.samples, "robust.chance": rb.chance,
                   "robust.objective": rb.objective, "robust.seed": rb.seed})
-        s.update({f"conditions.spread.{k}": v for k, v in sorted(rb.spread.items())})
+        s.update({f"conditions.spread.{k}_sd": v for k, v in sorted(rb.spread.items())})
+        s.update({f"conditions.spread.{k}_pm": v for k, v in sorted(rb.ranges.items())})
         try:
             s["robust.posterior_sha256"] = hashlib.sha256(
                 path_for(rb.posterior).read_bytes()).hexdigest()

@@ -47,6 +47,7 @@ def draws(study: Study, post: post_mod.Posterior, n: int | None = None,
     n = rb.samples if n is None else n
     dz = post.draws_z(n, rng)
     cond = {q: rng.standard_normal(n) * sd for q, sd in sorted(rb.spread.items())}
+    cond.update({q: rng.uniform(-h, h, n) for q, h in sorted(rb.ranges.items())})
     return Draws(dz, cond)
 
 

@@ -25,7 +25,8 @@ one line naming the file and the dotted key. Sections (only ``study`` and ``spac
   (``mean`` or a quantile ``q50`` ... ``q99``), seed (the draws, the same for every trial);
   with ``[conditions.spread]``: standard deviations of tomorrow's conditions,
   grip_factor_sd, temperature_K_sd or temperature_F_sd, pressure_Pa_sd or pressure_inHg_sd,
-  relative_humidity_sd
+  relative_humidity_sd, or the half-widths of uniform ranges (``grip_factor_pm = 0.03``:
+  0.97 +- 0.03, any value as likely)
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ class Robust:
     objective: str  # "mean" or "qNN"
     seed: int
     spread: dict[str, float] = field(default_factory=dict)  # SI standard deviations
+    ranges: dict[str, float] = field(default_factory=dict)  # SI half-widths (uniform)
 
     @property
     def quantile(self) -> float | None:
@@ -104,6 +106,7 @@ SPREAD_KEYS = {"grip_factor_sd": ("grip_factor", 1.0),
                "pressure_Pa_sd": ("pressure_Pa", 1.0),
                "pressure_inHg_sd": ("pressure_Pa", 3386.389),
                "relative_humidity_sd": ("relative_humidity", 1.0)}
+SPREAD_KEYS.update({k[:-3] + "_pm": v for k, v in list(SPREAD_KEYS.items())})  # +- a range
 
 
 @dataclass(frozen=True)
@@ -327,7 +330,7 @@ def load_study(path: str | Path) -> Study:
     bu.done(("trials", "workers", "top"))
     robust = None
     if "robust" in root.table:
-        robust = _robust(root.sub("robust"), path, spread or {})
+        robust = _robust(root.sub("robust"), path, *(spread or ({}, {})))
         if car_given is not None and _file_ref(path, car_given) != robust.posterior:
             raise UserError(f"{src}: car.car: {car_given!r} is not the car of "
                             f"robust.posterior ({robust.posterior}): give one of them")
@@ -347,23 +350,27 @@ def load_study(path: str | Path) -> Study:
                  workers=workers, top=top, robust=robust)
 
 
-def _spread(r: _Reader) -> dict[str, float]:
-    """``[conditions.spread]``: standard deviations, to SI (one per quantity)."""
-    out: dict[str, float] = {}
+def _spread(r: _Reader) -> tuple[dict[str, float], dict[str, float]]:
+    """``[conditions.spread]``: standard deviations (``*_sd``) and half-widths of uniform
+    ranges (``*_pm``), to SI; one per quantity."""
+    sd: dict[str, float] = {}
+    pm: dict[str, float] = {}
     for key in list(r.table):
         if key not in SPREAD_KEYS:
             continue
         quantity, factor = SPREAD_KEYS[key]
-        if quantity in out:
+        if quantity in sd or quantity in pm:
             raise r._err(key, f"the spread of {quantity} is given twice: keep one")
         hi = {"grip_factor": 0.5, "relative_humidity": 0.5, "temperature_K": 30.0,
               "pressure_Pa": 10000.0}[quantity] / factor
-        out[quantity] = r.get(key, float, lo=0.0, hi=hi) * factor
+        (sd if key.endswith("_sd") else pm)[quantity] = r.get(key, float, lo=0.0,
+                                                              hi=hi) * factor
     r.done(tuple(SPREAD_KEYS))
-    return out
+    return sd, pm
 
 
-def _robust(r: _Reader, study_path: Path, spread: dict[str, float]) -> Robust:
+def _robust(r: _Reader, study_path: Path, spread: dict[str, float],
+            ranges: dict[str, float]) -> Robust:
     post = _file_ref(study_path, r.get("posterior", str))
     samples = r.get("samples", int, 32, lo=4, hi=4096)
     chance = r.get("chance", float, 0.9, lo=0.5, hi=0.999)
@@ -375,7 +382,7 @@ def _robust(r: _Reader, study_path: Path, spread: dict[str, float]) -> Robust:
     r.done(("posterior", "samples", "chance", "objective", "seed"))
     if not Path(post).is_file():
         raise r._err("posterior", f"{post}: no such fitted car file")
-    return Robust(post, samples, chance, objective, seed, dict(spread))
+    return Robust(post, samples, chance, objective, seed, dict(spread), dict(ranges))
 
 
 def _file_ref(study_path: Path, ref: str) -> str:

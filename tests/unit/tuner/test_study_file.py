@@ -109,6 +109,10 @@ def test_a_robust_section_reads_its_car_and_spread(tmp_path):
     assert st.car == str(FITTED) and rb.posterior == str(FITTED)  # the posterior's car
     assert (rb.samples, rb.chance, rb.quantile, rb.seed) == (16, 0.9, 0.9, 0)
     assert rb.spread == pytest.approx({"temperature_K": 5.0, "grip_factor": 0.02})
+    st = load_study(write(tmp_path, MINIMAL + ROBUST + "[conditions.spread]\n"
+                          "grip_factor_pm = 0.03\npressure_inHg_sd = 0.1\n"))
+    assert st.robust.ranges == pytest.approx({"grip_factor": 0.03})
+    assert st.robust.spread == pytest.approx({"pressure_Pa": 338.6389})
 
 
 @pytest.mark.parametrize("extra, key, words", [
@@ -120,6 +124,8 @@ def test_a_robust_section_reads_its_car_and_spread(tmp_path):
     ("[conditions.spread]\ngrip_factor_sd = 0.02\n", "conditions.spread", "[robust]"),
     (ROBUST + "[conditions.spread]\ntemperature_F_sd = 5.0\ntemperature_K_sd = 3.0\n",
      "conditions.spread.temperature_K_sd", "given twice"),
+    (ROBUST + "[conditions.spread]\ngrip_factor_sd = 0.01\ngrip_factor_pm = 0.02\n",
+     "conditions.spread.grip_factor_pm", "given twice"),
     (ROBUST + "[conditions.spread]\ngrip_factor_sd = -0.1\n",
      "conditions.spread.grip_factor_sd", "outside"),
     (ROBUST + "[car]\ncar = 'lex_joon_top_fuel'\n", "car.car", "not the car of"),
