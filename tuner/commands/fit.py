@@ -66,6 +66,10 @@ def register(sub) -> None:
     p.add_argument("--multiplier-step", type=float, default=0.5, metavar="S",
                    help="with engine_multiplier free: multiplier table nodes every S seconds "
                         "(0: keep the car's table; default: %(default)s)")
+    p.add_argument("--first", choices=("shooting", "collocation"), default="shooting",
+                   help="one run: try single shooting over growing windows first, kept when "
+                        "every channel ends within 1.5x the noise the log shows (default), or "
+                        "go straight to the collocation")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="a joint fit of several runs simulates them in N processes "
                         "(default: one per core; 1: all in this process)")
@@ -169,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
                       intervals_per_s=args.intervals_per_s, degree=args.degree,
                       hessian=args.hessian, max_rate_hz=args.max_rate_hz,
                       max_iter=args.max_iter, multiplier_step_s=args.multiplier_step or None,
-                      skip_start_s=max(0.0, args.skip_start), workers=args.workers, log=log)
+                      skip_start_s=max(0.0, args.skip_start), workers=args.workers,
+                      first=args.first, log=log)
     except RuntimeError as exc:  # CasADi / IPOPT internal failure
         raise SolverError(f"the solver failed: {str(exc).splitlines()[-1]}") from None
     if args.json:

@@ -5,8 +5,11 @@ releases (a few ms each) are not resolved exactly, and scored by an accurate sim
 cost sits 0.1-0.2 % above the true optimum. The polish removes that bias: damped Gauss-Newton
 steps on the residuals of a CVODES simulation of the same smooth model (tolerance 1e-8). The
 Jacobian comes from the forward sensitivity equations integrated by the trapezoidal rule in
-1 ms steps along the simulated trajectory: 0.26 s for 49 parameters, where CasADi's CVODES
-forward sensitivities take 10 s and a finite-difference Jacobian about 2 s. (The collocation's
+1 ms steps along the simulated trajectory: 0.24 s for 50 parameters on a 4.5 s run, where
+CasADi's CVODES forward sensitivities take 10 s and a finite-difference Jacobian about 2 s. Its
+derivatives of the model (and the simulation's right-hand side) are compiled once per machine
+and hold no run's numbers (``_model_jacobian``, ``_scaled_dae``); their results are read
+through ``Function.buffer`` and the grid is taken in cache-sized chunks. (The collocation's
 own reduced Jacobian is not accurate enough: with it the polish stopped 0.04-0.15 % above the
 optimum.) A fitted car whose simulation departs from the fitted trajectory is detected here
 (``Polish.departs``) and refused by ``fit``.
