@@ -198,7 +198,8 @@ def run(args: argparse.Namespace) -> int:
 
         try:  # the car's uncertainty beside it (no car parameter free: none)
             post = str(posterior.write(res, args.out))
-        except UserError as exc:
+        except UserError as exc:  # never leave an earlier fit's posterior beside this car
+            posterior.path_for(args.out).unlink(missing_ok=True)
             post = f"none ({exc})"
         if not args.json:
             print(f"fitted car written to {args.out}; its posterior: {post}; fitted setups: "

@@ -316,8 +316,8 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
     if not sh.converged:
         if log:
             log("  joint shooting did not converge: the collocation takes over")
-        gained = np.isfinite(sh.cost) and sh.cost < sh.cost_start
-        return None, (sh.z if gained else None)
+        # (LM takes only steps that lower the cost: its point is never worse than the prior)
+        return None, (sh.z if np.isfinite(sh.cost) else None)
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, None)
     res.method = (f"joint single shooting over {len(runs)} runs, simulated in "
                   f"{max(n_workers, 1)} process{'es' if n_workers > 1 else ''}")

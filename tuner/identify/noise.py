@@ -26,7 +26,10 @@ def log_noise(d: RunData) -> np.ndarray:
         if len(y) < 20:
             continue
         d2 = np.diff(y, 2)
-        out[k] = MAD_TO_SD * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
+        mad = float(np.median(np.abs(d2 - np.median(d2))))
+        if mad == 0.0:  # a held or quantised channel: most differences are zero
+            mad = float(np.std(d2)) / MAD_TO_SD
+        out[k] = MAD_TO_SD * mad / np.sqrt(6.0)
     return out
 
 
@@ -41,8 +44,10 @@ def misfit_over_noise(prob: Problem, R: np.ndarray) -> tuple[float, str]:
         noise = log_noise(d)
         for k, c in enumerate(d.channels):
             m = rn.obs_idx % nch == k
-            if m.sum() < 20 or not np.isfinite(noise[k]) or noise[k] <= 0.0:
+            if m.sum() < 20 or not np.isfinite(noise[k]):
                 continue
+            if noise[k] <= 0.0:  # a constant channel: judged against its sigma
+                noise[k] = float(d.sigma[k])
             v = float(np.sqrt(np.mean(r[m] ** 2))) / noise[k]
             if v > worst:
                 worst, name = v, f"{d.name} {c}"

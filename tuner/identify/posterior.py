@@ -129,8 +129,16 @@ class Posterior:
 
     def draws_z(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` draws of z - z_fitted (n x parameters)."""
-        w, V = np.linalg.eigh(0.5 * (self.cov_z + self.cov_z.T))
-        L = V * np.sqrt(np.clip(w, 0.0, None))
+        C = 0.5 * (self.cov_z + self.cov_z.T)
+        jitter = 1e-12 * max(float(np.max(np.diag(C))), 1e-300)
+        for _ in range(8):  # Cholesky: the same factor on every machine (eigh's signs are not)
+            try:
+                L = np.linalg.cholesky(C + jitter * np.eye(len(C)))
+                break
+            except np.linalg.LinAlgError:
+                jitter *= 100.0
+        else:
+            raise UserError(f"{self.path}: the covariance is not positive semi-definite")
         return rng.standard_normal((n, len(self.names))) @ L.T
 
     def apply(self, ps: model.ParameterSet, dz: np.ndarray) -> model.ParameterSet:
@@ -143,8 +151,9 @@ class Posterior:
         docs = {k: _copy(v) for k, v in ps.to_docs().items()}
         for k, row in enumerate(self.targets):
             for name, i in row:
-                if name not in off:
-                    raise UserError(f"{self.path}: {self.names[k]}: the car has no {name}")
+                if name not in off or not 0 <= i < off[name].stop - off[name].start:
+                    raise UserError(f"{self.path}: {self.names[k]}: the car has no "
+                                    f"{name}[{i}]")
                 v = p[off[name].start + i]
                 v = v * np.exp(dz[k]) if self.kinds[k] == "log" else v + self.scale[k] * dz[k]
                 assign(docs, name, i, float(v))

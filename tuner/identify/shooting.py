@@ -123,7 +123,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
         if log:
-            log(f"  shooting, window {a or 0:g}-{b:g} s: cost {c.cost:.6g} in "
+            log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
+                f"{c.cost:.6g} in "
                 f"{c.iterations} steps")
     out = _lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
     out.iterations += steps

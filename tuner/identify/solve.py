@@ -396,6 +396,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
         return wall_s - (time.perf_counter() - t0)
 
     budget = [iter_budget]
+    extended = [0]  # extensions granted in this solve (at most EXTEND_MAX in all)
 
     def iters_left() -> int:
         return budget[0] - sum(x.iterations for x in sol.stages)
@@ -440,10 +441,11 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
             return stg, w, lam
         before = stg.cost
         stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
-        for _ in range(EXTEND_MAX if extend else 0):  # still falling at the iteration limit: go on
+        while extend and extended[0] < EXTEND_MAX:  # still falling at the iteration limit
             if not (stg.status == "Maximum_Iterations_Exceeded" and np.isfinite(stg.cost)
                     and stg.cost < (1.0 - EXTEND_REL) * before) or left() <= 5.0:
                 break
+            extended[0] += 1
             budget[0] += iter_budget
             if log:
                 log(f"  the cost still falls ({before:.6g} -> {stg.cost:.6g}): "

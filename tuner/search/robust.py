@@ -21,6 +21,7 @@ import numpy as np
 
 from model import ModelInputError, ParameterSet, SimulationError, simulate
 
+from .. import interrupt
 from ..errors import UserError
 from ..identify import posterior as post_mod
 from .study_file import LIMITS, Study
@@ -79,7 +80,8 @@ def run_metrics(ps: ParameterSet, shake: bool) -> dict[str, float] | None:
     """The run's metrics, or None when it does not reach the finish line."""
     try:
         return dict(simulate(ps, jit=True).metrics(shake=shake))
-    except (SimulationError, ModelInputError):
+    except (SimulationError, ModelInputError) as exc:
+        interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C: not a failed run
         return None
 
 

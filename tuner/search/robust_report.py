@@ -28,6 +28,7 @@ def point_optimum(trials: list[FrozenTrial]) -> FrozenTrial | None:
     """The quickest trial whose point estimate is inside every limit."""
     ok = [t for t in unique(trials) if t.state == TrialState.COMPLETE
           and run_of(t).get("robust", {}).get("point", {}).get("inside")
+          and isinstance(run_of(t)["robust"]["point"]["value"], (int, float))
           and math.isfinite(run_of(t)["robust"]["point"]["value"])]
     return min(ok, key=lambda t: (run_of(t)["robust"]["point"]["value"], t.number),
                default=None)
@@ -55,8 +56,10 @@ def trade(ctx, st: optuna.Study, n_check: int = CHECK_DRAWS) -> dict[str, Any] |
         return None
     best = order[0]
     point = point_optimum(st.get_trials(deepcopy=False))
-    shake = "shake_margin_min" in ctx.study.limits
-    limits = dict(ctx.study.limits)
+    from .objective import Objective
+
+    limits = Objective(ctx.study, ctx.space, ctx.metric).limits  # shake only if computable
+    shake = "shake_margin_min" in limits
     rows = {}
     for label, t in (("robust", best), ("point", point)):
         if t is None:

@@ -337,6 +337,9 @@ def load_study(path: str | Path) -> Study:
         car_file = robust.posterior
         if second is not None:
             raise UserError(f"{src}: objective.second: a robust study has one objective")
+        if target is not None:
+            raise UserError(f"{src}: objective.target_s: a robust study minimises the mean or a "
+                            f"quantile of the time over its draws, not a distance to a target")
     elif spread is not None:
         raise UserError(f"{src}: conditions.spread: uncertain conditions need a [robust] "
                         f"section (the car's posterior, samples, chance)")

@@ -129,6 +129,7 @@ def test_a_robust_section_reads_its_car_and_spread(tmp_path):
     (ROBUST + "[conditions.spread]\ngrip_factor_sd = -0.1\n",
      "conditions.spread.grip_factor_sd", "outside"),
     (ROBUST + "[car]\ncar = 'lex_joon_top_fuel'\n", "car.car", "not the car of"),
+    (ROBUST + "[objective]\ntarget_s = 3.9\n", "objective.target_s", "not a distance"),
 ])
 def test_bad_robust_keys_name_file_and_key(tmp_path, extra, key, words):
     path = write(tmp_path, MINIMAL + extra)
