@@ -76,8 +76,9 @@ def test_control_the_start_fails_every_truth_check(joint, true_car):
 
 
 def test_joint_residuals_near_the_injected_noise(joint):
-    """Every run's speeds within 1.3x the injected white noise, the acceleration within 1.5x
-    (one fuel tune shared by three runs whose true tunes differ, datasets/README.md); the
+    """Every run's speeds within 1.3x the injected white noise (the reference fits' bound),
+    the acceleration within 1.5x [ours: one fuel tune shared by three runs whose true tunes
+    differ, datasets/README.md; measured 1.04-1.36x on 2026-12-17]; the
     prior car misses the same bound on every run (control)."""
     runs, res = joint
     for run, rf in zip(runs, res.runs, strict=True):

@@ -18,6 +18,7 @@ Gaussian in z, the Laplace approximation of the fit) around the car it is given.
 
 from __future__ import annotations
 
+import copy
 import os
 import tempfile
 from dataclasses import dataclass
@@ -141,14 +142,16 @@ class Posterior:
             raise UserError(f"{self.path}: the covariance is not positive semi-definite")
         return rng.standard_normal((n, len(self.names))) @ L.T
 
-    def apply(self, ps: model.ParameterSet, dz: np.ndarray) -> model.ParameterSet:
+    def apply(self, ps: model.ParameterSet, dz: np.ndarray, track: dict | None = None,
+              layout: tuple | None = None) -> model.ParameterSet:
         """``ps`` with its car moved by ``dz`` (one draw of ``draws_z``) from the fitted values
-        (``ps`` holds the fitted car)."""
+        (``ps`` holds the fitted car), on ``track`` if given. ``layout``: ``ps``'s
+        ``model.build_layout``, when the caller moves one ``ps`` many times."""
         from .result import assign
 
-        lay, p = model.build_layout(ps)
+        lay, p = layout if layout is not None else model.build_layout(ps)
         off = lay.offsets()
-        docs = {k: _copy(v) for k, v in ps.to_docs().items()}
+        docs = copy.deepcopy({"car": ps.car, "setup": ps.setup})
         for k, row in enumerate(self.targets):
             for name, i in row:
                 if name not in off or not 0 <= i < off[name].stop - off[name].start:
@@ -157,11 +160,5 @@ class Posterior:
                 v = p[off[name].start + i]
                 v = v * np.exp(dz[k]) if self.kinds[k] == "log" else v + self.scale[k] * dz[k]
                 assign(docs, name, i, float(v))
-        return model.ParameterSet.from_docs(docs["car"], docs["setup"], docs["track"],
-                                            ps.sources)
-
-
-def _copy(doc):
-    import copy
-
-    return copy.deepcopy(doc)
+        return model.ParameterSet.from_docs(docs["car"], docs["setup"],
+                                            ps.track if track is None else track, ps.sources)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from model import ModelInputError, ParameterSet, SimulationError, simulate
+from model import ModelInputError, ParameterSet, SimulationError, build_layout, simulate
 
 from .. import interrupt
 from ..errors import UserError
@@ -52,12 +52,13 @@ def draws(study: Study, post: post_mod.Posterior, n: int | None = None,
     return Draws(dz, cond)
 
 
-def on_draw(ps: ParameterSet, post: post_mod.Posterior, d: Draws, k: int) -> ParameterSet:
-    """``ps`` (the setup on the fitted car and the nominal day) on draw ``k``."""
-    out = post.apply(ps, d.dz[k])
+def on_draw(ps: ParameterSet, post: post_mod.Posterior, d: Draws, k: int,
+            layout: tuple | None = None) -> ParameterSet:
+    """``ps`` (the setup on the fitted car and the nominal day) on draw ``k``, built once
+    (``layout``: ``ps``'s ``model.build_layout``, shared by its draws)."""
     if not d.conditions:
-        return out
-    track = dict(out.track)
+        return post.apply(ps, d.dz[k], layout=layout)
+    track = dict(ps.track)
     air = dict(track["air"])
     for q, dv in d.conditions.items():
         if q == "grip_factor":
@@ -69,7 +70,7 @@ def on_draw(ps: ParameterSet, post: post_mod.Posterior, d: Draws, k: int) -> Par
             v = air[q] + dv[k]
             air[q] = float(np.clip(v, *RH_RANGE)) if q == "relative_humidity" else float(v)
     track["air"] = air
-    return ParameterSet.from_docs(out.car, out.setup, track, out.sources)
+    return post.apply(ps, d.dz[k], track, layout)
 
 
 def load_posterior(study: Study) -> post_mod.Posterior:
@@ -105,8 +106,9 @@ def evaluate(ps: ParameterSet, post: post_mod.Posterior, d: Draws, metric: str,
     ok = {k: np.zeros(n, bool) for k in limits}
     every = np.zeros(n, bool)
     incs: dict[str, list[float]] = {k: [] for k in INCREMENT_KEYS}
+    layout = build_layout(ps)  # the car's entries, once for all the draws
     for k in range(n):
-        m = run_metrics(on_draw(ps, post, d, k), shake)
+        m = run_metrics(on_draw(ps, post, d, k, layout), shake)
         v = math.nan if m is None else m.get(metric, math.nan)
         values[k] = v if math.isfinite(v) else penalty_s
         ins = inside(m, limits)

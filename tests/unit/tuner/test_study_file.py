@@ -65,6 +65,10 @@ def test_minimal_study_takes_defaults(tmp_path):
     ("[whatever]\nx = 1\n", "whatever", "unknown key"),
 ])
 def test_bad_keys_name_file_and_key(tmp_path, extra, key, words):
+    _refused_in_one_line(tmp_path, extra, key, words)
+
+
+def _refused_in_one_line(tmp_path, extra: str, key: str, words: str) -> None:
     path = write(tmp_path, MINIMAL + extra)
     with pytest.raises(UserError) as err:
         load_study(path)
@@ -132,8 +136,4 @@ def test_a_robust_section_reads_its_car_and_spread(tmp_path):
     (ROBUST + "[objective]\ntarget_s = 3.9\n", "objective.target_s", "not a distance"),
 ])
 def test_bad_robust_keys_name_file_and_key(tmp_path, extra, key, words):
-    path = write(tmp_path, MINIMAL + extra)
-    with pytest.raises(UserError) as err:
-        load_study(path)
-    msg = str(err.value)
-    assert "\n" not in msg and str(path) in msg and key in msg and words in msg, msg
+    _refused_in_one_line(tmp_path, extra, key, words)
