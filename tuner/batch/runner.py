@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import multiprocessing
 import os
 import signal
 import sys
@@ -57,7 +58,7 @@ def _cost_hint(task) -> float:
 
 @contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None):
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         try:
@@ -77,6 +78,21 @@ def _client(workers: int | None, scheduler: str | None):
     n = workers or os.cpu_count() or 1
     # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    before = {p.pid for p in multiprocessing.active_children()}
+    try:
+        with _local(n, env) as client:
+            yield client
+    finally:  # a worker process the cluster's close left behind (one that was restarting)
+        for proc in multiprocessing.active_children():
+            if proc.pid not in before:
+                proc.kill()
+                proc.join(1.0)
+
+
+@contextlib.contextmanager
+def _local(n: int, env: dict):
+    from distributed import Client, LocalCluster
+
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       # ":0", a free port: None still binds :8787 and warns when another
                       # cluster has it (dask/distributed#8136, #7207)
@@ -138,6 +154,13 @@ def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None
     return summary
 
 
+def _own_group() -> int:
+    """Run on an embedded worker: it leads a process group of its own, so that a Ctrl-C kills
+    it with every compiler it started (``model/jit_cache.py``); returns its pid."""
+    os.setpgid(0, 0)
+    return os.getpid()
+
+
 def _fit_all(job: Job, todo: list, store: Store, workers: int | None, scheduler: str | None,
              say, t0: float) -> int:
     """Submit the fits and record each as it finishes; returns the number of workers. Ctrl-C
@@ -152,7 +175,7 @@ def _fit_all(job: Job, todo: list, store: Store, workers: int | None, scheduler:
             with interrupt.interruptible():
                 n_workers = _check_versions(client)
                 if not scheduler:
-                    pids = list(client.run(os.getpid).values())
+                    pids = list(client.run(_own_group).values())
                 say(f"batch {job.name}: {len(todo)} fits ({job.mode}) on {n_workers} worker"
                     f"{'s' if n_workers != 1 else ''}")
                 for t in sorted(todo, key=_cost_hint, reverse=True):
@@ -164,9 +187,11 @@ def _fit_all(job: Job, todo: list, store: Store, workers: int | None, scheduler:
                          len(todo), say, t0)
         except BaseException as exc:
             if isinstance(exc, KeyboardInterrupt):  # their fits in flight are lost anyway:
-                for pid in pids:  # do not wait for IPOPT to notice (4 s to close, else)
-                    with contextlib.suppress(OSError):
-                        os.kill(pid, signal.SIGKILL)
+                for nanny in getattr(client.cluster, "workers", {}).values():
+                    nanny.close_gracefully()  # a killed worker is not started again
+                for pid in pids:  # do not wait for IPOPT to notice (4 s to close, else);
+                    with contextlib.suppress(OSError):  # its JIT compiler goes with it
+                        os.killpg(pid, signal.SIGKILL)
             client.cancel([f for f, _ in by_key.values()], force=True)
             raise
     return n_workers
