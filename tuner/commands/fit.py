@@ -34,7 +34,9 @@ def register(sub) -> None:
     p.add_argument("--free", default=None,
                    help="comma list of groups: finger_weights, finger_weights_each, "
                         "finger_mass, timers, clutch_mu, aero, tyre, engine_multiplier, "
-                        "sensor_lag, wear, track (default: clutch_mu,aero). A timeslip is "
+                        "sensor_lag, wear, track, hit (where the true hit lies against "
+                        "the one found: each run's hit offset) (default: clutch_mu,aero). "
+                        "A timeslip is "
                         "fitted by its own groups instead (default: all of them): "
                         "engine_level, clutch_mu_level, drag_coefficient, grip_factor, "
                         "timer_shift, launch_rpm, finger_weights, engine_shape")

@@ -159,7 +159,9 @@ def covariance(prob: Problem, w: np.ndarray, sharp: np.ndarray,
     H = J^T J (data and priors), P the priors' and smoothness' precision and Omega the
     long-run covariance of the data scores (``score_covariance``): it equals the Laplace
     posterior when the residuals are white at the sigmas, shrinks when the logger is quieter
-    than the sigmas, and widens where the model misfits in a way correlated over time."""
+    than the sigmas, and widens where the model misfits in a way correlated over time; never
+    narrower than the Laplace posterior with each channel's sigma set to its residual RMS
+    (``psd_max``)."""
     if J is None:
         J = reduced_jacobian(prob, w, sharp)
     info = J.T @ J
@@ -174,9 +176,45 @@ def covariance(prob: Problem, w: np.ndarray, sharp: np.ndarray,
         fits = channel_fits(prob, R)
         Jp = J[prob.n_data:]
         omega = score_covariance(prob, J, R)
-        cov = H_inv @ (omega + Jp.T @ Jp) @ H_inv
-        cov = 0.5 * (cov + cov.T)
+        sandwich = H_inv @ (omega + Jp.T @ Jp) @ H_inv
+        cov = psd_max(_scaled_laplace(prob, J, fits), 0.5 * (sandwich + sandwich.T))
     return Covariance(cov, Jd.T @ Jd, Jd, fits)
+
+
+def _scaled_laplace(prob: Problem, J: np.ndarray, fits: list[ChannelFit]) -> np.ndarray:
+    """The Laplace posterior with each channel's sigma replaced by its residual RMS (the
+    noise the fit actually sees, estimated from all of the channel's samples)."""
+    k = {(f.run, f.channel): f.rms_sigma**2 for f in fits}
+    parts = []
+    for rn in prob.runs:
+        nch = rn.data.y.shape[0]
+        v = np.array([max(k.get((rn.data.name, c), 1.0), 1e-6) for c in rn.data.channels])
+        parts.append(1.0 / np.sqrt(v[rn.obs_idx % nch]))
+    Jw = J.copy()
+    Jw[: prob.n_data] *= np.concatenate(parts)[:, None]
+    info = Jw.T @ Jw
+    try:
+        return np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(info)
+
+
+def psd_max(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A covariance at least as wide as both ``A`` (positive definite) and ``B`` in every
+    direction: in the basis where A = I and B is diagonal, the larger variance of the two.
+    The sandwich alone estimates the information of a parameter seen at a few samples (a
+    timer whose release follows it closely) from those few residuals, and came out 10x
+    too narrow on a smooth-model run with white noise (timer 3 of the default setup: 0.07
+    ms against 0.7 ms from the sigmas, errors of 0.5-1.6 ms) [ours, measured 2026-12-17]."""
+    from scipy.linalg import eigh
+
+    try:
+        lam, W = eigh(0.5 * (B + B.T), 0.5 * (A + A.T))  # W' A W = I, W' B W = diag(lam)
+    except np.linalg.LinAlgError:
+        return B
+    Wi = np.linalg.inv(W)
+    out = Wi.T @ np.diag(np.maximum(lam, 1.0)) @ Wi
+    return 0.5 * (out + out.T)
 
 
 def inseparable(cov: Covariance, names: list[str], prior_sd: np.ndarray,

@@ -28,7 +28,7 @@ import numpy as np
 from model import jit_cache
 from tuner import interrupt
 
-from .problem import TIMER_GAP_S, Problem
+from .problem import TIMER_GAP_S, TIMER_SCALE_S, Problem
 
 SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
@@ -84,7 +84,7 @@ class Polish:
         out = []
         for r, (rn, xs) in enumerate(zip(prob.runs, self.sample_states, strict=True)):
             ys = outputs_at(rn.m, xs * rn.x_scale[:, None], prob.p_of(self.z, r, sharp),
-                            rn.data.t_s)
+                            prob.model_times(self.z, r))
             out.append(float(np.nanmax(ys[rn.m.outputs.index(output)])))
         return max(out)
 
@@ -116,24 +116,26 @@ def _scaled_dae(m, n_p: int) -> ca.Function:
         return dae
 
 
-def _run_sims(prob: Problem) -> list[_RunSim]:
-    if "polish_sims" in prob.extras:
-        return prob.extras["polish_sims"]
-    sims = []
-    for rn in prob.runs:
-        tm, ts = rn.mesh.times_s(), rn.data.t_s
-        fine = np.arange(0.0, tm[-1], SENS_STEP_S)
-        grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
-        integ = ca.integrator(f"polish_{rn.data.name}", "cvodes",
-                              _scaled_dae(rn.m, len(rn.p_base)), 0.0, list(grid[1:]),
-                              {"reltol": SIM_RTOL, "abstol": SIM_ATOL,
-                               "max_num_steps": 200000})
-        pos = {v: k for k, v in enumerate(grid)}
-        sims.append(_RunSim(integ, grid,
-                            np.array([pos[v] for v in np.round(tm, 10)]),
-                            np.array([pos[v] for v in np.round(ts, 10)])))
-    prob.extras["polish_sims"] = sims
-    return sims
+def _run_sim(prob: Problem, r: int, z: np.ndarray) -> _RunSim:
+    """Run ``r``'s integrator over its output grid (the mesh, 1 ms steps and its samples on
+    the model's clock, ``Problem.model_times``): built once, and again when the hit offset
+    at ``z`` moves the samples."""
+    rn = prob.runs[r]
+    ts = np.round(prob.model_times(z, r), 10)
+    cache = prob.extras.setdefault("polish_sims", {})
+    sim = cache.get(r)
+    if sim is not None and np.array_equal(sim.grid[sim.samp_idx], ts):
+        return sim
+    tm = np.round(rn.mesh.times_s(), 10)
+    fine = np.arange(0.0, tm[-1], SENS_STEP_S)
+    grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
+    integ = ca.integrator(f"polish_{rn.data.name}", "cvodes",
+                          _scaled_dae(rn.m, len(rn.p_base)), 0.0, list(grid[1:]),
+                          {"reltol": SIM_RTOL, "abstol": SIM_ATOL, "max_num_steps": 200000})
+    pos = {v: k for k, v in enumerate(grid)}
+    cache[r] = _RunSim(integ, grid, np.array([pos[v] for v in tm]),
+                       np.array([pos[v] for v in ts]))
+    return cache[r]
 
 
 def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
@@ -157,7 +159,7 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Run ``r`` simulated at ``z``: (its data residual rows, its scaled states at the mesh
     points, at its samples, on its whole output grid); None when the simulation fails."""
-    rn, sim = prob.runs[r], _run_sims(prob)[r]
+    rn, sim = prob.runs[r], _run_sim(prob, r, z)
     p = prob.p_of(z, r, sharp)
     x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
     try:
@@ -168,10 +170,10 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray
     X = np.hstack([x0[:, None], X])
     if not np.all(np.isfinite(X)):
         return None
-    d = rn.data
+    tau = sim.grid[sim.samp_idx]  # the samples on the model's clock
     Xs = X[:, sim.samp_idx]
-    Y = np.asarray(rn.yfun.map(len(d.t_s))(Xs, np.tile(p[:, None], (1, len(d.t_s))),
-                                            d.t_s[None, :]))
+    Y = np.asarray(rn.yfun.map(len(tau))(Xs, np.tile(p[:, None], (1, len(tau))),
+                                         tau[None, :]))
     rows = (Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
     return rows, X[:, sim.mesh_idx].ravel(order="F"), Xs, X
 
@@ -256,7 +258,8 @@ class _RunSens:
     """The derivative functions of one run's sensitivity equations."""
 
     fj: _Buffered  # (xs, p, t, S) over the grid -> (n, nx, nx), (n, nx, n_targets)
-    yj: _Buffered  # (xs, z, sharp, t) over the samples -> (n, ny, nx), (n, ny, n_active)
+    yj: _Buffered  # (xs, z, sharp, t) over the samples -> (n, ny, nx), (n, ny, n_active),
+    #                and (n, ny, 1): dy/dt along the trajectory (for the hit offset)
     x0j: _Buffered  # (z, sharp) -> (1, nx, n_active)
     act: np.ndarray  # the active columns of z
     targets: np.ndarray  # the entries of p they set
@@ -272,8 +275,10 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
     """The derivatives run ``r``'s sensitivity equations need, over its ``n_grid`` output
     times and ``n_samples`` sample times, with z's derivatives only in the run's active
     columns (``_active_columns``)."""
-    key = f"polish_sens_{r}"
+    key = f"polish_sens_{r}_{n_grid}"  # the grid moves with the hit offset
     if key not in prob.extras:
+        for old in [k for k in prob.extras if k.startswith(f"polish_sens_{r}_")]:
+            del prob.extras[old]
         from .solve import _p_sx
 
         rn = prob.runs[r]
@@ -289,13 +294,16 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         y = rn.yfun(xs, p_sx, t)
         x0 = m.x0(p_sx) / S
         nx, na, ny, nt = m.nx, len(act), y.numel(), len(targets)
-        yj = ca.Function("yj", [xs, zs, shs, t], [ca.jacobian(y, xs), ca.jacobian(y, za)])
+        y_x = ca.jacobian(y, xs)
+        ydot = ca.mtimes(y_x, m.f(xs * S, p_sx, t) / S) + ca.jacobian(y, t)
+        yj = ca.Function("yj", [xs, zs, shs, t], [y_x, ca.jacobian(y, za), ydot])
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
         once = ([False, True, True, False], [False, False])  # z and sharpness: not mapped
         prob.extras[key] = _RunSens(
             _Buffered(fj.map(n_grid, [False, True, False, True], [False, False]),
                       [(n_grid, nx, nx), (n_grid, nx, nt)]),
-            _Buffered(yj.map(n_samples, *once), [(n_samples, ny, nx), (n_samples, ny, na)]),
+            _Buffered(yj.map(n_samples, once[0], [False, False, False]),
+                      [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)]),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
     return prob.extras[key]
 
@@ -320,8 +328,8 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     of at most SENS_STEP_S), then dy/dz = y_x S + y_z at the samples. Only the columns of
     the parameters that move the run are integrated (the shared ones and its own: in a joint
     fit, the other runs' timers leave it alone)."""
-    rn, sim = prob.runs[r], _run_sims(prob)[r]
-    nx, d = rn.m.nx, rn.data
+    rn, sim = prob.runs[r], _run_sim(prob, r, z)
+    nx = rn.m.nx
     fns = _sens_functions(prob, r, len(sharp), len(sim.grid), len(sim.samp_idx))
     Ba = Bz[fns.act]
     cols = np.flatnonzero(np.any(Ba != 0.0, axis=0))  # the directions that move this run
@@ -350,11 +358,16 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
         here = (sim.samp_idx > c0) & (sim.samp_idx <= c1)
         S_samp[here] = S_c[sim.samp_idx[here] - c0 - 1]
     ns_ = len(sim.samp_idx)
-    Yx, Yz = fns.yj(X[:, sim.samp_idx], z, sharp, d.t_s)
+    tau = sim.grid[sim.samp_idx]
+    Yx, Yz, Yt = fns.yj(X[:, sim.samp_idx], z, sharp, tau)
     nch = Yx.shape[1]
     Jd = (Yx @ S_samp + Yz @ Ba).reshape(ns_ * nch, len(cols))
     Jr = np.zeros((len(rn.obs_idx), Bz.shape[1]))
     Jr[:, cols] = Jd[rn.obs_idx] / rn.sig_vec[:, None]  # (sample, channel) rows
+    if rn.hit_k is not None:  # y(t - offset): dy/d offset = -dy/dt (0 before the hit)
+        moving = (rn.data.t_s - prob.hit_offset_s(z, r) > 0.0)[:, None]
+        dy = (-TIMER_SCALE_S * Yt[:, :, 0] * moving).ravel()[rn.obs_idx] / rn.sig_vec
+        Jr += np.outer(dy, Bz[rn.hit_k])
     return Jr
 
 

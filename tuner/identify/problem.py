@@ -56,10 +56,16 @@ TIMER_PRIOR_SD = 0.15
 # sheet may be a washer off [ours]: 10 %
 WEIGHT_PRIOR_SD = 0.1
 
+# prior sd of the hit offset (the true hit's log time against the one the loader found or the
+# sidecar gave) in z units (x 0.1 s): the loader's hit is within 2.5 ms of the truth on the
+# bundled runs (README, "the hit"), a hand-typed hit_s or a marker may be tens of ms off [ours]
+HIT_PRIOR_SD = 0.1
+HIT_MAX_Z = 1.0  # at most 100 ms either way
+
 GROUPS = ("finger_weights", "finger_weights_each", "finger_mass", "timers", "clutch_mu", "aero",
-          "tyre", "engine_multiplier", "sensor_lag", "wear", "track")
+          "tyre", "engine_multiplier", "sensor_lag", "wear", "track", "hit")
 SCOPE = {"finger_weights": "setup", "finger_weights_each": "setup", "timers": "setup",
-         "track": "track"}  # the rest: car (shared between runs)
+         "track": "track", "hit": "setup"}  # the rest: car (shared between runs)
 
 
 @dataclass
@@ -81,6 +87,12 @@ class FreeParam:
     def is_factor(self) -> bool:
         """Reported as a factor on the prior (it sets several entries)."""
         return len(self.targets) > 1
+
+    @property
+    def is_hit(self) -> bool:
+        """The run's hit offset: no entry of p, a shift of its sample times (the model runs
+        at t - offset; ``Problem.model_times``)."""
+        return self.group == "hit"
 
     def value(self, z: float, prior: float) -> float:
         """Physical value (or factor) at ``z`` given the prior value of the first target."""
@@ -168,6 +180,9 @@ def make_free(groups: list[str], ps: model.ParameterSet, lay: model.Layout,
             t += [("car.clutch.wear.floater_m_per_J", i) for i in range(n)]
             add("wear.level", g, "log", t, 1.0, lo=-math.log(50.0), hi=math.log(50.0),
                 unit="x")
+        elif g == "hit":
+            add("hit_offset_s", g, "lin", [], HIT_PRIOR_SD, lo=-HIT_MAX_Z, hi=HIT_MAX_Z,
+                unit="s")
         elif g == "track":
             add("track.grip_factor", g, "log", [("track.grip_factor", 0)], 0.1,
                 lo=-math.log(2.0), hi=math.log(2.0))
@@ -308,6 +323,7 @@ class RunNLP:
     yfun: ca.Function | None = field(default=None, repr=False)  # fitted outputs at a state
     W: sp.csc_matrix | None = field(default=None, repr=False)  # sample interpolation
     r_start: int = 0  # first row of its data residuals in R
+    hit_k: int | None = None  # its hit offset's entry in z (the hit group free)
 
 
 @dataclass
@@ -342,12 +358,29 @@ class Problem:
             p[rn.smooth_idx] = sharp
         return p
 
+    def hit_offset_s(self, z: np.ndarray, r: int) -> float:
+        """Run ``r``'s hit offset at ``z``: where the true hit lies on its time axis (0 when
+        the hit group is not free)."""
+        k = self.runs[r].hit_k
+        return 0.0 if k is None else TIMER_SCALE_S * float(z[k])
+
+    def model_times(self, z: np.ndarray, r: int) -> np.ndarray:
+        """Run ``r``'s sample times on the model's clock (from the true hit): t - offset,
+        samples before the hit at the hit (the car at rest)."""
+        t = self.runs[r].data.t_s
+        k = self.runs[r].hit_k
+        return t if k is None else np.maximum(t - self.hit_offset_s(z, r), 0.0)
+
     def prior_values(self) -> np.ndarray:
-        """The prior (file) value of each free parameter's first target."""
+        """The prior (file) value of each free parameter's first target (0 for a hit
+        offset: the hit as found)."""
         out = []
         for f in self.free:
             r = 0 if f.run is None else [rn.data.name for rn in self.runs].index(f.run)
             rn = self.runs[r]
+            if not f.targets:
+                out.append(0.0)
+                continue
             name, i = f.targets[0]
             out.append(rn.p_base[rn.lay.offsets()[name]][i])
         return np.array(out)
@@ -525,9 +558,10 @@ def build(datas: list[RunData], groups: list[str], *, intervals_per_s: float = 5
         sig = np.tile(d.sigma[:, None], (1, d.y.shape[1])).ravel(order="F")[obs]
         r_start = sum(int(rp.shape[0]) for rp in R_parts)
         R_parts.append((ca.vec(Y)[obs.tolist()] - ca.DM(ymeas)) / ca.DM(sig))
+        hit = [k for k, f in enumerate(free) if f.is_hit and f.run == d.name]
         runs.append(RunNLP(d, lay, m, mesh, p_base, M_lin, M_log, smooth_idx, x_scale, Xg, sl,
                            obs, ymeas, sig, F, g_colloc, g_colloc + n_c, yfun, W,
-                           r_start))
+                           r_start, hit[0] if hit else None))
     n_data = sum(int(r.sig_vec.size) for r in runs)
     # priors and smoothness
     W_prior = prior_rows(free)
@@ -555,6 +589,11 @@ def build(datas: list[RunData], groups: list[str], *, intervals_per_s: float = 5
             lbg.append(np.array([TIMER_GAP_S]))
             ubg.append(np.array([np.inf]))
             eq.append(np.zeros(1, bool))
+    # the collocation fits at the hit as found (its samples sit on fixed mesh positions); the
+    # simulated-model LM that ends every fit moves the hit offset (polish.py, shooting.py)
+    for k, f in enumerate(free):
+        if f.is_hit:
+            lbw_parts[0][k] = ubw_parts[0][k] = 0.0
     w = ca.vertcat(*w_parts)
     R = ca.vertcat(*R_parts)
     g = ca.vertcat(*g_parts)

@@ -253,7 +253,7 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
         else:  # the collocation polynomials at the sample times
             X = sol.w[rn.w_slice].reshape((rn.m.nx, rn.mesh.n_points), order="F")
             xs = (X @ rn.mesh.sample_matrix(d.t_s).toarray()) * rn.x_scale[:, None]
-        ys = outputs_at(rn.m, xs, p, d.t_s)
+        ys = outputs_at(rn.m, xs, p, prob.model_times(z, r))  # (the log's clock: time_s)
         rows = [rn.m.outputs.index(c) for c in d.channels]
         at = pd.DataFrame(ys[rows].T, columns=d.channels)
         at.insert(0, "time_s", d.t_s)

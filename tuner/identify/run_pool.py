@@ -91,7 +91,9 @@ class RunPool:
     """Worker processes that simulate the runs of ``prob`` (see the module's docstring)."""
 
     def __init__(self, prob: Problem, workers: int):
-        polish._run_sims(prob)  # the integrators built once, before the fork
+        z0 = np.zeros(prob.n_z)
+        for r in range(len(prob.runs)):  # the integrators built once, before the fork
+            polish._run_sim(prob, r, z0)
         ctx = mp.get_context("fork")
         n_runs = len(prob.runs)
         self.prob = prob

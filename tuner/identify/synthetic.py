@@ -59,15 +59,19 @@ def perturbed_truth(ps: model.ParameterSet | None = None) -> model.ParameterSet:
             .set("car.engine.multiplier.factor", mult))
 
 
-def true_values(res, truth: model.ParameterSet, prior: model.ParameterSet) -> np.ndarray:
+def true_values(res, truth: model.ParameterSet, prior: model.ParameterSet,
+                hit_offset_s: float = 0.0) -> np.ndarray:
     """The true value of each fitted parameter of ``res`` (in the unit of ``res.values``:
-    factors for grouped parameters)."""
+    factors for grouped parameters; ``hit_offset_s`` for a hit offset)."""
 
     lay_t, p_t = model.build_layout(truth)
     lay_p, p_p = model.build_layout(prior)
     off_t, off_p = lay_t.offsets(), lay_p.offsets()
     out = []
     for f in res.problem.free:
+        if f.is_hit:
+            out.append(hit_offset_s)
+            continue
         name, i = f.targets[0]
         vt, vp = p_t[off_t[name]][i], p_p[off_p[name]][i]
         out.append(vt / vp if f.is_factor else vt)

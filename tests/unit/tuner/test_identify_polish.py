@@ -35,12 +35,16 @@ def solved(run):
     return prob, sol
 
 
-def _forward_cost(prob, z, sharp) -> float:
-    """0.5 |R|^2 from transcription.simulate_states (its own CVODES) and the model outputs."""
+def _forward_cost(prob, z, sharp, t_model=None) -> float:
+    """0.5 |R|^2 from transcription.simulate_states (its own CVODES) and the model outputs,
+    the samples taken at ``t_model`` on the model's clock (default: the log's times)."""
     rn = prob.runs[0]
     d = rn.data
     p = prob.p_of(z, 0, sharp)
-    ys = outputs_at(rn.m, simulate_states(rn.m, p, d.t_s, rtol=1e-10, atol=1e-10), p, d.t_s)
+    t = d.t_s if t_model is None else t_model
+    grid, back = np.unique(t, return_inverse=True)
+    xs = simulate_states(rn.m, p, grid, rtol=1e-10, atol=1e-10)[:, back]
+    ys = outputs_at(rn.m, xs, p, t)
     y = ys[[rn.m.outputs.index(c) for c in d.channels]].ravel(order="F")[rn.obs_idx]
     R = np.concatenate([(y - rn.ymeas) / rn.sig_vec,
                         z / np.array([f.prior_sd for f in prob.free]), prob.smooth_rows @ z])
@@ -148,3 +152,46 @@ def test_departure_threshold():
     pol = polish.Polish(True, np.zeros(1), np.zeros(1), 1010.0, 1010.0, 0, 0.0, None)
     assert not pol.departs(1000.0)  # the discretisation bias: about 1 %
     assert pol.departs(600.0)
+
+
+HIT_Z = 0.04  # a hit offset of +4 ms (z in units of 0.1 s)
+
+
+@pytest.fixture(scope="module")
+def hit_problem(run):
+    d = problem.run_data(run, run_params(run, None))
+    return problem.build([d], ["aero", "hit"], intervals_per_s=10, start_refine_s=0.0)
+
+
+def test_a_hit_offset_runs_the_model_on_a_shifted_clock(hit_problem):
+    """With the true hit 4 ms after the one found, the residuals are those of an independent
+    simulation sampled at t - 4 ms, the samples before the hit held at the hit; the same
+    simulation on the log's own clock (the old code, no offset) gives another cost."""
+    prob = hit_problem
+    sharp = problem.sharpness_vector(model.Sharpness())
+    z = np.zeros(prob.n_z)
+    z[prob.runs[0].hit_k] = HIT_Z
+    assert prob.lbw[prob.runs[0].hit_k] == prob.ubw[prob.runs[0].hit_k] == 0.0  # collocation
+    R = polish.simulate(prob, z, sharp)[0]
+    tau = np.maximum(prob.runs[0].data.t_s - 0.1 * HIT_Z, 0.0)
+    assert np.array_equal(prob.model_times(z, 0), tau)
+    shifted = _forward_cost(prob, z, sharp, tau)
+    assert 0.5 * R @ R == pytest.approx(shifted, rel=1e-5)
+    assert abs(_forward_cost(prob, z, sharp) - shifted) > 0.05 * shifted
+
+
+def test_the_hit_offsets_jacobian_column_matches_finite_differences(hit_problem):
+    """dR/d offset = -dy/dt / sigma along the simulation, against central differences."""
+    prob = hit_problem
+    sharp = problem.sharpness_vector(model.Sharpness())
+    k = prob.runs[0].hit_k
+    z = np.zeros(prob.n_z)
+    z[k] = HIT_Z
+    _, _, _, trajs = polish.simulate(prob, z, sharp)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    e = np.zeros(prob.n_z)
+    e[k] = 1e-3
+    col = (polish.simulate(prob, z + e, sharp)[0]
+           - polish.simulate(prob, z - e, sharp)[0]) / 2e-3
+    assert np.linalg.norm(J[:, k] - col) < 1e-3 * np.linalg.norm(col)
+    assert np.linalg.norm(col) > 0.0

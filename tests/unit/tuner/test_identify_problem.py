@@ -26,7 +26,9 @@ def test_groups_and_counts(ps):
     assert count == {"finger_weights": 2, "finger_weights_each": 18, "finger_mass": 2,
                      "timers": 6,
                      "clutch_mu": 25, "aero": 6, "tyre": 3, "engine_multiplier": 10,
-                     "sensor_lag": 1, "wear": 1, "track": 2}
+                     "sensor_lag": 1, "wear": 1, "track": 2, "hit": 1}
+    hit = problem.make_free(["hit"], ps, lay)[0]
+    assert hit.is_hit and hit.targets == [] and hit.scope == "setup" and hit.kind == "lin"
     fw = problem.make_free(["finger_weights"], ps, lay)
     assert [len(f.targets) for f in fw] == [6, 12] and all(f.is_factor for f in fw)
     assert all(f.kind == "lin" for f in problem.make_free(["timers"], ps, lay))
