@@ -68,8 +68,11 @@ def scored(free) -> bool:
     return free.group != "engine_multiplier"
 
 
-def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr):
-    tv = np.array([campaign.true_value(cr, prior_ps, f) for f in free])
+def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr, hit_found_s: float = 0.0):
+    """``hit_found_s``: the logger time of the hit the loader found (the true hit offset is
+    the campaign's true hit against it)."""
+    tv = np.array([cr.hit_logger_time_s - hit_found_s if f.is_hit
+                   else campaign.true_value(cr, prior_ps, f) for f in free])
     keep = np.array([scored(f) for f in free])
     inside = (lo <= tv) & (tv <= hi)
     z = (values - tv) / np.where(stderr > 0, stderr, np.nan)
@@ -89,29 +92,33 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr):
             "worst_seen_timer_ms": float(max(seen) * 1e3) if seen else float("nan"),
             "timer_groups": [list(g.numbers) for g in gs],
             "noise_floor": bool(floor),
+            **({"hit_error_ms": float((values[h] - tv[h]) * 1e3), "hit_z": float(z[h])}
+               if (h := next((k for k, f in enumerate(free) if f.is_hit), None)) is not None
+               else {}),
             "rms_over_noise": {c: v / INJECTED[c] for c, v in rms.items() if c in INJECTED}}
 
 
-def product(cr):
+def product(cr, recipe: str = RECIPE):
     run = load_run(cr.path)
     t0 = time.perf_counter()
-    res = fit([run], RECIPE, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=None)
+    res = fit([run], recipe, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=None)
+    hit_found = run.provenance["hit_logger_time_s"]
     wall = time.perf_counter() - t0
     out = {"success": bool(res.success), "cost": float(res.cost), "wall_s": wall,
            "method": res.method, "launch_left_out": res.launch_fitted is False}
     if res.success:
         lo, hi = res.interval95()
         out.update(score(cr, res.problem.runs[0].data.ps, res.problem.free, res.values,
-                         res.stderr, lo, hi, res.runs[0].rms, res.corr))
+                         res.stderr, lo, hi, res.runs[0].rms, res.corr, hit_found))
     return out
 
 
-def peer(cr, max_iter: int = 60):
+def peer(cr, recipe: str = RECIPE, max_iter: int = 60):
     run = load_run(cr.path)
     t0 = time.perf_counter()
     ps = refine_multiplier(run_params(run), run.window[1], MULT_STEP_S)
     d = problem.run_data(run, ps, (SKIP_S, run.window[1]))
-    prob = problem.build([d], RECIPE.split(","))
+    prob = problem.build([d], recipe.split(","))
     sharp = problem.sharpness_vector(model.Sharpness())
     sh = shooting.shoot(prob, np.zeros(prob.n_z), sharp, max_iter=max_iter, coarse_first=False)
     out = {"success": bool(sh.converged), "cost": float(sh.cost), "method": "peer LM"}
@@ -132,7 +139,8 @@ def peer(cr, max_iter: int = 60):
         r_d = R[: prob.n_data]
         rms = {c: float(np.sqrt(np.mean(r_d[rn.obs_idx % nch == k] ** 2)) * d.sigma[k])
                for k, c in enumerate(d.channels)}
-        out.update(score(cr, ps, prob.free, values, stderr, lo, hi, rms, cov.corr))
+        out.update(score(cr, ps, prob.free, values, stderr, lo, hi, rms, cov.corr,
+                         run.provenance["hit_logger_time_s"]))
     out["wall_s"] = time.perf_counter() - t0
     return out
 
@@ -174,6 +182,9 @@ def main() -> int:
     ap.add_argument("-n", type=int, default=20, help="campaign runs (default 20)")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--recipe", default=RECIPE,
+                    help=f"free groups of both methods (default {RECIPE}; add hit to fit "
+                         f"each run's hit offset)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--part", default="0/1", metavar="K/N",
                     help="fit only the runs whose index modulo N is K (one process per core)")
@@ -203,7 +214,7 @@ def main() -> int:
         for cr in runs[k_part::n_part]:
             methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
             for label, fn in methods:
-                r = fn(cr)
+                r = fn(cr, a.recipe)
                 r["run"] = cr.name
                 rows[label].append(r)
                 ok = "yes" if r["success"] else "NO"
