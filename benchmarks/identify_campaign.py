@@ -102,14 +102,14 @@ def product(cr, recipe: str = RECIPE):
     run = load_run(cr.path)
     t0 = time.perf_counter()
     res = fit([run], recipe, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=None)
-    hit_found = run.provenance["hit_logger_time_s"]
     wall = time.perf_counter() - t0
     out = {"success": bool(res.success), "cost": float(res.cost), "wall_s": wall,
            "method": res.method, "launch_left_out": res.launch_fitted is False}
     if res.success:
         lo, hi = res.interval95()
         out.update(score(cr, res.problem.runs[0].data.ps, res.problem.free, res.values,
-                         res.stderr, lo, hi, res.runs[0].rms, res.corr, hit_found))
+                         res.stderr, lo, hi, res.runs[0].rms, res.corr,
+                         run.provenance["hit_logger_time_s"]))
     return out
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import multiprocessing
 import os
 import signal
 import sys
@@ -58,7 +57,7 @@ def _cost_hint(task) -> float:
 
 @contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None):
-    from distributed import Client
+    from distributed import Client, LocalCluster
 
     if scheduler:
         try:
@@ -78,21 +77,6 @@ def _client(workers: int | None, scheduler: str | None):
     n = workers or os.cpu_count() or 1
     # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    before = {p.pid for p in multiprocessing.active_children()}
-    try:
-        with _local(n, env) as client:
-            yield client
-    finally:  # a worker process the cluster's close left behind (one that was restarting)
-        for proc in multiprocessing.active_children():
-            if proc.pid not in before:
-                proc.kill()
-                proc.join(1.0)
-
-
-@contextlib.contextmanager
-def _local(n: int, env: dict):
-    from distributed import Client, LocalCluster
-
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       # ":0", a free port: None still binds :8787 and warns when another
                       # cluster has it (dask/distributed#8136, #7207)

@@ -109,15 +109,14 @@ def channel_fits(prob: Problem, R: np.ndarray) -> list[ChannelFit]:
     return out
 
 
-def _row_weights(prob: Problem, fits: list[ChannelFit]) -> np.ndarray:
-    """1 / sqrt(kappa) per data row (1 for the prior and smoothness rows)."""
-    k = {(f.run, f.channel): f.inflation for f in fits}
+def _row_weights(prob: Problem, variance: dict[tuple[str, str], float]) -> np.ndarray:
+    """1 / sqrt(variance factor) per data row, the factor given per (run, channel) (1 where
+    not given)."""
     parts = []
     for rn in prob.runs:
         nch = rn.data.y.shape[0]
-        ch = rn.obs_idx % nch
-        kap = np.array([k.get((rn.data.name, rn.data.channels[c]), 1.0) for c in range(nch)])
-        parts.append(1.0 / np.sqrt(kap[ch]))
+        v = np.array([variance.get((rn.data.name, c), 1.0) for c in rn.data.channels])
+        parts.append(1.0 / np.sqrt(v[rn.obs_idx % nch]))
     return np.concatenate(parts)
 
 
@@ -184,14 +183,9 @@ def covariance(prob: Problem, w: np.ndarray, sharp: np.ndarray,
 def _scaled_laplace(prob: Problem, J: np.ndarray, fits: list[ChannelFit]) -> np.ndarray:
     """The Laplace posterior with each channel's sigma replaced by its residual RMS (the
     noise the fit actually sees, estimated from all of the channel's samples)."""
-    k = {(f.run, f.channel): f.rms_sigma**2 for f in fits}
-    parts = []
-    for rn in prob.runs:
-        nch = rn.data.y.shape[0]
-        v = np.array([max(k.get((rn.data.name, c), 1.0), 1e-6) for c in rn.data.channels])
-        parts.append(1.0 / np.sqrt(v[rn.obs_idx % nch]))
     Jw = J.copy()
-    Jw[: prob.n_data] *= np.concatenate(parts)[:, None]
+    Jw[: prob.n_data] *= _row_weights(
+        prob, {(f.run, f.channel): max(f.rms_sigma**2, 1e-6) for f in fits})[:, None]
     info = Jw.T @ Jw
     try:
         return np.linalg.inv(info)
@@ -204,8 +198,9 @@ def psd_max(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     direction: in the basis where A = I and B is diagonal, the larger variance of the two.
     The sandwich alone estimates the information of a parameter seen at a few samples (a
     timer whose release follows it closely) from those few residuals, and came out 10x
-    too narrow on a smooth-model run with white noise (timer 3 of the default setup: 0.07
-    ms against 0.7 ms from the sigmas, errors of 0.5-1.6 ms) [ours, measured 2026-12-17]."""
+    too narrow on smooth-model runs with white noise (timer 3 of the default setup: 0.07
+    ms against 0.7 ms from the sigmas, errors of 0.1-2.1 ms over 12 noise seeds) [ours,
+    measured 2026-12-17]."""
     from scipy.linalg import eigh
 
     try:

@@ -298,11 +298,11 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         ydot = ca.mtimes(y_x, m.f(xs * S, p_sx, t) / S) + ca.jacobian(y, t)
         yj = ca.Function("yj", [xs, zs, shs, t], [y_x, ca.jacobian(y, za), ydot])
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
-        once = ([False, True, True, False], [False, False])  # z and sharpness: not mapped
+        once = [False, True, True, False]  # z and sharpness: not mapped
         prob.extras[key] = _RunSens(
             _Buffered(fj.map(n_grid, [False, True, False, True], [False, False]),
                       [(n_grid, nx, nx), (n_grid, nx, nt)]),
-            _Buffered(yj.map(n_samples, once[0], [False, False, False]),
+            _Buffered(yj.map(n_samples, once, [False, False, False]),
                       [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)]),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
     return prob.extras[key]
@@ -365,8 +365,8 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     Jr = np.zeros((len(rn.obs_idx), Bz.shape[1]))
     Jr[:, cols] = Jd[rn.obs_idx] / rn.sig_vec[:, None]  # (sample, channel) rows
     if rn.hit_k is not None:  # y(t - offset): dy/d offset = -dy/dt (0 before the hit)
-        moving = (rn.data.t_s - prob.hit_offset_s(z, r) > 0.0)[:, None]
-        dy = (-TIMER_SCALE_S * Yt[:, :, 0] * moving).ravel()[rn.obs_idx] / rn.sig_vec
+        dy = (-TIMER_SCALE_S * Yt[:, :, 0] * (tau > 0.0)[:, None]).ravel()[rn.obs_idx]
+        dy /= rn.sig_vec
         Jr += np.outer(dy, Bz[rn.hit_k])
     return Jr
 
