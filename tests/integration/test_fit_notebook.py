@@ -32,5 +32,8 @@ def test_fit_report_notebook_runs(tmp_path, monkeypatch):
     assert sorted((ROOT / "notebooks").iterdir()) == before
     # the misfit per channel as a table, the confounded parameters in words
     assert "rms_over_sigma" in text and "engine_speed_rad_s" in text
+    # every channel at the noise floor (the recipe that missed the cannon's 50 Hz samples
+    # and fitted without finger levers showed accel and cannon 2-3x their noise)
+    assert "cannon_pressure_Pa" in text and "misfit: the model misses" not in text, text
     assert ("(correlation " in text or "set mostly by the prior" in text
             or "The data separate every fitted parameter" in text), text[-3000:]

@@ -262,10 +262,12 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     z_joint = None
     if shooting and polish and first == "shooting" and len(runs) == 1 and all(
             win(r)[1] - LAUNCH_LAST_S >= 0.5 for r in runs):
-        res = _shooting_first(runs, params, **kw)
+        res, runner_up = _shooting_first(runs, params, **kw)
         if res is not None:
             res.wall_s = time.perf_counter() - t0
             return res
+    else:
+        runner_up = None
     if shooting and len(runs) >= JOINT_SHOOTING_MIN_RUNS:
         res, z_joint = _joint_shooting(runs, params, workers=workers, **kw)
         if res is not None:
@@ -283,8 +285,36 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
             res = _add_launch(runs, params, res, **kw)
     else:
         res = _solve(runs, params, z_joint, **kw)
+    if runner_up is not None:
+        res = _better_of(res, runner_up, with_covariance, hessian, t0, log)
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian: str,
+               t0: float, log: Callable[[str], None] | None) -> FitResult:
+    """The collocation's result, unless the converged shooting fit it was started after
+    (``runner_up``, off the noise floor) fits better: compared on the collocation result's
+    own samples (its window may leave the launch out), at the same widths. On the SYNTHETIC
+    ref01 with the fit report's recipe the collocation failed and its fallback ended at
+    cost 826 without the launch, where the discarded shooting fit had cost 192 with it."""
+    prob, sh, target, R, why, launch_in = runner_up
+    mine = np.inf
+    if res.success and res.problem is not None:
+        r = polish_mod.simulate(res.problem, sh.z, target)
+        mine = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
+    if res.success and not mine < res.cost:
+        return res
+    if log:
+        theirs = f"cost {mine:.6g} against {res.cost:.6g}" if res.success else res.status
+        log(f"  the shooting fit fits better than the collocation's result ({theirs}): "
+            f"it is kept")
+    best = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t0, R)
+    best.method = "single shooting over growing windows (the collocation ended worse)"
+    best.warnings.insert(0, f"the fit ends off the noise floor: {why}; the model misses "
+                            f"something this log shows (see the misfit per channel)")
+    best.launch_fitted = launch_in
+    return best
 
 
 def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per_s, degree,
@@ -372,21 +402,22 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     if r is None:
         if log:
             log("  shooting did not converge: the collocation fits")
-        return None
+        return None, None
     worst, where = noise_mod.misfit_over_noise(prob, r[0])
     launch, lwhere = _launch_misfit(prob, r[0])
     why = (f"{where} at {worst:.2f}x the noise the log shows" if worst > SHOOT_ACCEPT_NOISE
            else f"the launch missed by {launch:.1f} sigma RMS ({lwhere})"
            if launch > LAUNCH_MISFIT_SIGMA else "")
+    launch_in = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
     if why:
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
-        return None
+        return None, (prob, sh, target, r[0], why, launch_in)
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     res.method = (f"single shooting over growing windows (every channel within "
                   f"{worst:.2f}x the noise the log shows)")
-    res.launch_fitted = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
-    return res
+    res.launch_fitted = launch_in
+    return res, None
 
 
 def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,

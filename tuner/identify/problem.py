@@ -281,20 +281,24 @@ def run_data(run, ps: model.ParameterSet, window: tuple[float, float] | None = N
                         f"({t_all[0]:g} to {t_all[-1]:g} s)")
     chans = [c for c in (channels or list(sig)) if c in df.columns and c in sig]
     keep = (t_all >= lo - 1e-9) & (t_all <= hi + 1e-9)
-    if max_rate_hz:
-        dt = np.median(np.diff(t_all))
-        step = max(1, int(round(1.0 / (max_rate_hz * dt))))
-        idx = np.flatnonzero(keep)
-        keep = np.zeros_like(keep)
-        keep[idx[::step]] = True
-    y = np.vstack([df[c].to_numpy(float)[keep] for c in chans]) if chans else np.zeros((0, 0))
-    chans = [c for c, row in zip(chans, y, strict=True) if np.isfinite(row).sum() >= 3]
+    cols = {c: np.where(keep, df[c].to_numpy(float), np.nan) for c in chans}
+    if max_rate_hz:  # each channel thinned at its own rate, on the clock's multiples of the
+        for c, col in cols.items():  # step (so the channels' samples coincide): a stride
+            idx = np.flatnonzero(np.isfinite(col))  # over the union's rows missed a slower
+            if idx.size >= 2:  # channel whenever the window began on a row without it
+                dt = float(np.median(np.diff(t_all[idx])))
+                step = max(1, int(round(1.0 / (max_rate_hz * dt))))
+                idx = idx[np.round(t_all[idx] / dt).astype(np.int64) % step == 0]
+                thin = np.full_like(col, np.nan)
+                thin[idx] = col[idx]
+                cols[c] = thin
+    chans = [c for c in chans if np.isfinite(cols[c]).sum() >= 3]
     if not chans:
         raise UserError(f"run {run.name}: no measured channel the model can fit in the window "
                         f"(known: {', '.join(sig)})")
-    y = np.vstack([df[c].to_numpy(float)[keep] for c in chans])
+    y = np.vstack([cols[c] for c in chans])
     any_valid = np.isfinite(y).any(axis=0)
-    t = t_all[keep][any_valid]
+    t = t_all[any_valid]
     return RunData(run.name, ps, t, chans, y[:, any_valid], np.array([sig[c] for c in chans]),
                    (float(lo), float(hi)))
 

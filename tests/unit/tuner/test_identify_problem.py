@@ -77,6 +77,25 @@ def test_run_data_channels_and_errors(ps):
         problem.run_data(none, ps)
 
 
+
+def test_thinning_keeps_a_slower_channel_whatever_the_window_start(ps):
+    """A 50 Hz cannon on every other row of a 100 Hz log, thinned to 50 Hz from a window that
+    starts on a row without it: the cannon keeps all its samples, the 100 Hz channels keep
+    every other one, on the cannon's rows."""
+    cannon = np.full(201, np.nan)
+    cannon[::2] = 4.0e6
+    run = _run(cannon_pressure_Pa=cannon)
+    d = problem.run_data(run, ps, window=(0.05, 2.0), max_rate_hz=50.0)
+    assert d.channels == ["engine_speed_rad_s", "driveshaft_speed_rad_s", "cannon_pressure_Pa"]
+    finite = np.isfinite(d.y).sum(axis=1)
+    assert list(finite) == [98, 98, 98]  # 0.06, 0.08, ..., 2.00 s
+    assert np.isfinite(d.y).all()  # the thinned channels share their time stamps
+    assert np.allclose(np.diff(d.t_s), 0.02)
+    # control: the former stride over the union's rows from the window's first row (0.05 s)
+    # lands only on rows without the cannon, which then dropped out of the fit
+    rows = np.flatnonzero(run.data["time_s"].to_numpy() >= 0.05 - 1e-9)[::2]
+    assert np.isfinite(cannon[rows]).sum() == 0
+
 def test_assign_writes_si_values_back_in_file_units(ps):
     docs = copy.deepcopy(ps.to_docs())
     assign(docs, "car.clutch.mu.value", 7, 0.5)  # row 2, column 3 of a 5 x 5 table
