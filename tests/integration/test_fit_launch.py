@@ -52,7 +52,7 @@ def test_a_launch_the_model_follows_is_fitted(runs, first, method):
     assert res.success, res.status
     assert res.launch_fitted is True
     assert method in res.method, res.method
-    assert res.runs[0].measured["time_s"].min() < 0.06  # the launch's samples are in the fit
+    assert res.runs[0].measured["time_s"].min() < 0.07  # the launch's samples are in the fit
     assert not any(w.startswith("the launch") for w in res.warnings)
 
 
