@@ -13,6 +13,7 @@ from ..search.report import (
     COUNT_KEYS,
     baseline_lines,
     counts_text,
+    margin_text,
     summarize,
     table,
     write_outputs,
@@ -79,10 +80,12 @@ def main(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
-def binding_text(b: dict) -> str:
-    """One line: the limit missed most often, by how many trials, and how close one came."""
+def binding_text(b: dict, units: Units = "race") -> str:
+    """One line: the limit missed most often, by how many trials, and how close one came
+    (in the margin columns' units: slip %, degF, thou, rpm; or SI)."""
+    by = margin_text({b["limit"]: -b["nearest_margin"]}, units)
     return (f"limit missed most often: {b['limit']} ({b['n_missed']} of {b['n_trials']} "
-            f"finished trials; the nearest missed it by {-b['nearest_margin']:.4g})")
+            f"finished trials; the nearest missed it by {by})")
 
 
 def report_text(summary: dict, units: Units = "race") -> str:
@@ -123,7 +126,7 @@ def report_text(summary: dict, units: Units = "race") -> str:
     else:
         lines += ["", "no setup stayed inside every limit: nothing recommended"]
         if summary.get("binding_limit"):
-            lines.append(binding_text(summary["binding_limit"]))
+            lines.append(binding_text(summary["binding_limit"], units))
     lines += ["plots: " + ", ".join(str(files[k]) for k in ("history_plot", "pareto_plot",
                                                              "robust_plot") if k in files)]
     lines += [f"note: {n}" for n in summary.get("notes", [])]

@@ -24,7 +24,8 @@ def test_the_limit_most_trials_miss_is_named_with_the_nearest_miss():
     assert b == {"limit": "peak_tyre_slip_max", "n_missed": 3, "n_trials": 3,
                  "nearest_margin": -0.02}
     assert binding_text(b) == ("limit missed most often: peak_tyre_slip_max (3 of 3 finished "
-                               "trials; the nearest missed it by 0.02)")
+                               "trials; the nearest missed it by slip % 2)")
+    assert binding_text(b, "si").endswith("the nearest missed it by slip 0.02)")
 
 
 def test_nothing_missed_or_nothing_finished_names_no_limit():
