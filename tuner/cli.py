@@ -39,14 +39,23 @@ COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "compare", "
             "bench")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _named_command(argv: list[str] | None) -> str | None:
+    """The subcommand named on the command line (the first word that is one), or None."""
+    words = sys.argv[1:] if argv is None else argv
+    return next((w for w in words if w in COMMANDS), None)
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``only``, that subcommand's alone (the others' modules and what they
+    import, optuna, matplotlib, scipy, are not loaded: a warm ``tuner simulate`` is mostly
+    imports)."""
     parser = argparse.ArgumentParser(
         prog="tuner",
         description="Top Fuel clutch tuner: simulate the driveline, inspect logged runs, fit "
                     "parameters to logs, and search clutch setups.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    for name in (only,) if only else COMMANDS:
         try:
             mod = importlib.import_module(f"tuner.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -74,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    parser = build_parser()
+    parser = build_parser(_named_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

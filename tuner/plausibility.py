@@ -14,7 +14,6 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import brentq
 
 from model import ParameterSet
 from model.metrics import FT_TO_M, lockup_time
@@ -54,7 +53,11 @@ def pacejka_peak_slip(B: float, C: float, E: float) -> float:
         hi *= 2.0
         if hi > 1e3:
             return math.inf
-    return float(brentq(inner, 0.0, hi, xtol=1e-9))
+    lo = 0.0  # bisection to 1e-12 (60 halvings, microseconds): brentq would pull in
+    while hi - lo > 1e-12:  # scipy.optimize, 0.3 s of a 0.5 s `tuner simulate`
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if inner(mid) < 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def rev_limit_rpm(params: ParameterSet) -> float:
