@@ -1,9 +1,9 @@
-"""Run metrics: increments and trap speeds, peaks, lock-up, wear and the energy audit."""
+"""Run metrics: increments and trap speeds, peaks, lock-up, wear and the energy audit. Each
+function reads columns by name (a ``Columns`` or a DataFrame)."""
 
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 
 from .chassis import G_M_S2
 from .topfuel import ENERGY
@@ -14,16 +14,16 @@ INCREMENTS_FT = (60, 330, 660, 1000, 1320)
 TRAP_FT = 66.0  # timeslip speeds are averages over the last 66 ft before the mark (NHRA)
 
 
-def crossing_time(df: pd.DataFrame, distance_m: float) -> float:
+def crossing_time(df, distance_m: float) -> float:
     """Time the car reaches ``distance_m``; cubic Hermite between samples (x' = v)."""
-    s = df["distance_m"].to_numpy()
+    s = np.asarray(df["distance_m"])
     if s[-1] < distance_m:
         return float("nan")
     k = int(np.searchsorted(s, distance_m))
+    t = np.asarray(df["time_s"])
     if k == 0:
-        return float(df["time_s"].iloc[0])
-    t = df["time_s"].to_numpy()
-    v = df["vehicle_speed_m_s"].to_numpy()
+        return float(t[0])
+    v = np.asarray(df["vehicle_speed_m_s"])
     t0, t1, s0, s1, v0, v1 = t[k - 1], t[k], s[k - 1], s[k], v[k - 1], v[k]
     h = t1 - t0
     lo, hi = 0.0, 1.0
@@ -39,11 +39,11 @@ def crossing_time(df: pd.DataFrame, distance_m: float) -> float:
 LOCKUP_SLIP = 0.02  # clutch slip (fraction of engine speed) below which the clutch is locked
 
 
-def lockup_time(df: pd.DataFrame, after_s: float = 0.05) -> float:
+def lockup_time(df, after_s: float = 0.05) -> float:
     """First time after ``after_s`` that the clutch slip falls below ``LOCKUP_SLIP``,
     interpolated between samples (nan if it never locks)."""
-    t = df["time_s"].to_numpy()
-    slip = df["clutch_slip"].to_numpy()
+    t = np.asarray(df["time_s"])
+    slip = np.asarray(df["clutch_slip"])
     below = np.nonzero((slip < LOCKUP_SLIP) & (t > after_s))[0]
     if not len(below):
         return float("nan")
@@ -54,17 +54,19 @@ def lockup_time(df: pd.DataFrame, after_s: float = 0.05) -> float:
     return float(t[k - 1] + u * (t[k] - t[k - 1]))
 
 
-def energy_audit(df: pd.DataFrame) -> dict:
+def energy_audit(df) -> dict:
     """Engine work against stored energy and every loss, at the last sample (J)."""
-    last, first = df.iloc[-1], df.iloc[0]
-    terms = {
-        "engine_work_J": float(last["engine_work_J"]),
-        "kinetic_J": float(last["kinetic_J"] - first["kinetic_J"]),
-        "spring_J": float(last["spring_J"] - first["spring_J"]),
-        "clutch_heat_J": float(last["clutch_heat_J"]),
-    }
+    def last(name: str) -> float:
+        return float(np.asarray(df[name])[-1])
+
+    def gained(name: str) -> float:
+        col = np.asarray(df[name])
+        return float(col[-1] - col[0])
+
+    terms = {"engine_work_J": last("engine_work_J"), "kinetic_J": gained("kinetic_J"),
+             "spring_J": gained("spring_J"), "clutch_heat_J": last("clutch_heat_J")}
     for name in ENERGY[1:]:
-        terms[name] = float(last[name])
+        terms[name] = last(name)
     accounted = sum(v for k, v in terms.items() if k != "engine_work_J")
     terms["residual_J"] = terms["engine_work_J"] - accounted
     terms["residual_fraction"] = terms["residual_J"] / terms["engine_work_J"]
@@ -76,7 +78,7 @@ def run_metrics(sim, shake: bool = True) -> dict:
 
     ``shake_margin`` is the least damping ratio of the slipping-phase linearisation along the
     run (model/shake.py); a smooth run only, since it needs the differentiable model."""
-    df = sim.data
+    df = sim.columns
     rollout = sim.params.track["rollout_m"]
     t_start = crossing_time(df, rollout)
     out: dict = {}
@@ -90,20 +92,21 @@ def run_metrics(sim, shake: bool = True) -> dict:
             t_trap = crossing_time(df, rollout + (ft - TRAP_FT) * FT_TO_M)
             out[f"mph_{ft}ft"] = TRAP_FT * FT_TO_M / (t_mark - t_trap) * MPH_PER_M_S
     t_fin = crossing_time(df, rollout + finish_ft * FT_TO_M)
-    run = df[df["time_s"] <= t_fin] if np.isfinite(t_fin) else df
+    run = df.rows(df["time_s"] <= t_fin) if np.isfinite(t_fin) else df
     out["peak_accel_g"] = float(run["accel_m_s2"].max() / G_M_S2)
     out["lockup_s"] = lockup_time(run)
-    moving = run[run["vehicle_speed_m_s"] > 2.0]
-    out["peak_tyre_slip"] = float(moving["tyre_slip"].max()) if len(moving) else float("nan")
+    moving = run["vehicle_speed_m_s"] > 2.0
+    out["peak_tyre_slip"] = (float(run["tyre_slip"][moving].max()) if moving.any()
+                             else float("nan"))
     out["peak_clutch_temp_K"] = float(run["clutch_temp_K"].max())
-    out["wear_mm"] = float(run["wear_m"].iloc[-1] * 1000.0)
+    out["wear_mm"] = float(run["wear_m"][-1] * 1000.0)
     rpm = run["engine_speed_rad_s"] * 30.0 / np.pi
     after = rpm[run["time_s"] >= 0.3]
     out["engine_rpm_min_after_0_3s"] = float(after.min())
     out["engine_rpm_max_after_0_3s"] = float(after.max())
     audit = energy_audit(run)
     out["energy_residual"] = audit["residual_fraction"]
-    t_all = df["time_s"].to_numpy()
+    t_all = df["time_s"]
     if t_all[-1] >= 2.5:  # the Racepak reading point the press quotes (facts.md)
         out["accel_g_at_2_5s"] = float(np.interp(2.5, t_all, df["accel_m_s2"])) / G_M_S2
         out["engine_rpm_at_2_5s"] = float(np.interp(2.5, t_all, df["engine_speed_rad_s"])

@@ -89,11 +89,11 @@ def _least_damping(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def shake_margin_of(sim: Simulation, every: int = 1) -> ShakeMargin:
     """The shake margin along an existing smooth simulation."""
     model = build_model(sim.layout, "smooth")
-    d = sim.data
-    t = d.time_s.to_numpy()
+    d = sim.columns
+    t = d["time_s"]
     floor = float(sim.params.car["tyre"]["slip_speed_floor_m_s"])
-    slipping = ((d.clutch_slip.to_numpy() > SLIPPING_MIN) & (t > SKIP_S)
-                & (d.vehicle_speed_m_s.to_numpy() > MOVING_FLOORS * floor))
+    slipping = ((d["clutch_slip"] > SLIPPING_MIN) & (t > SKIP_S)
+                & (d["vehicle_speed_m_s"] > MOVING_FLOORS * floor))
     idx = np.nonzero(slipping)[0][::every]
     if len(idx) == 0:
         return ShakeMargin(float("inf"), float("nan"), float("nan"), t[:0], t[:0], t[:0])
@@ -125,7 +125,8 @@ def modes_at(sim: Simulation, time_s: float):
     from . import linear
 
     model = build_model(sim.layout, "smooth")
-    k = int(np.argmin(np.abs(sim.data.time_s.to_numpy() - time_s)))
+    t = sim.columns["time_s"]
+    k = int(np.argmin(np.abs(t - time_s)))
     x = states_of(sim)[:, k]
-    return linear.linearise(model.f, x, sim.p, float(sim.data.time_s.iloc[k]),
+    return linear.linearise(model.f, x, sim.p, float(t[k]),
                             keep=VIBRATING, state_names=STATES)

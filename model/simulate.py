@@ -11,31 +11,41 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
-import pandas as pd
 
 from . import jit_cache, topfuel
+from .columns import Columns
 from .errors import SimulationError
 from .layout import Layout, Sharpness, build
 from .params.io import ParameterSet
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 FT_TO_M = 0.3048
 
 
 @dataclass
 class Simulation:
-    """Every output channel on the time grid, the energy terms, and the inputs used."""
+    """Every output channel on the time grid, the energy terms, and the inputs used.
+    ``columns`` holds them as numpy arrays; ``data`` is the same as a DataFrame (built on
+    first use: the metrics read the arrays, and pandas loads only when asked for)."""
 
-    data: pd.DataFrame
+    columns: Columns
     params: ParameterSet
     formulation: str
     wall_s: float
     layout: Layout = field(repr=False)
     p: np.ndarray = field(repr=False)
     states: np.ndarray | None = field(default=None, repr=False)  # len(STATES) x samples
+
+    @cached_property
+    def data(self) -> pd.DataFrame:
+        return self.columns.frame()
 
     def metrics(self, shake: bool = True) -> dict:
         """Run metrics (model/metrics.py); ``shake=False`` skips the shake margin."""
@@ -130,13 +140,13 @@ def _grid(t_end: float, rate_hz: float) -> np.ndarray:
     return np.linspace(0.0, n / rate_hz, n + 1)
 
 
-def _frame(model, ys, ts, xs, qs) -> tuple[pd.DataFrame, np.ndarray]:
-    df = pd.DataFrame(np.asarray(ys).T, columns=list(model.outputs))
-    df.insert(0, "time_s", ts)
-    for i, name in enumerate(topfuel.ENERGY):
-        df[name] = qs[i]
-    df["clutch_heat_J"] = xs[9]
-    return df, np.asarray(xs)
+def _frame(model, ys, ts, xs, qs) -> tuple[Columns, np.ndarray]:
+    ys = np.asarray(ys)
+    cols = {"time_s": np.asarray(ts, dtype=float)}
+    cols.update((name, ys[i]) for i, name in enumerate(model.outputs))
+    cols.update((name, np.asarray(qs[i])) for i, name in enumerate(topfuel.ENERGY))
+    cols["clutch_heat_J"] = np.asarray(xs[9])
+    return Columns(cols), np.asarray(xs)
 
 
 def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: float | None = None,
@@ -160,12 +170,12 @@ def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: floa
             df, xs = _run_smooth(model, lay, p, horizon, rate_hz, rtol, atol, jit)
         else:
             df, xs = _run_switched(model, lay, p, horizon, rate_hz, switched_step_s, rtol, atol)
-        if t_end_s is not None or df["distance_m"].iloc[-1] > distance_m + 1.0:
+        if t_end_s is not None or df["distance_m"][-1] > distance_m + 1.0:
             break
         if horizon >= 12.0:
             raise SimulationError(
                 f"the car did not reach {params.track['distance_ft']:g} ft within 12 s "
-                f"(covered {df['distance_m'].iloc[-1] / FT_TO_M:.0f} ft)")
+                f"(covered {df['distance_m'][-1] / FT_TO_M:.0f} ft)")
         horizon = min(12.0, horizon * 1.6)
     return Simulation(df, params, formulation, time.perf_counter() - t0, lay, p, xs)
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pandas as pd
 
 from model import ParameterSet
+from model.columns import Columns
 from model.metrics import FT_TO_M, lockup_time
 
 RPM_PER_RAD_S = 30.0 / math.pi
@@ -75,7 +75,8 @@ def flags(run, params: ParameterSet, *, window_s: tuple[float, float] | None = N
     """One warning line per implausible feature of ``run`` (a ``Simulation`` or a frame with
     ``time_s``); ``params`` gives the tyre, the rev limit and the finish line. Only the part
     from the hit to the finish line (and inside ``window_s``, s after the hit) is judged."""
-    df = _judged_part(run.data if hasattr(run, "data") else run, params, window_s)
+    table = run.columns if isinstance(getattr(run, "columns", None), Columns) else run
+    df = _judged_part(Columns.of(table), params, window_s)
     if len(df) < 2:
         return []
     out = []
@@ -86,46 +87,46 @@ def flags(run, params: ParameterSet, *, window_s: tuple[float, float] | None = N
     return out
 
 
-def _judged_part(df: pd.DataFrame, params: ParameterSet,
-                 window_s: tuple[float, float] | None) -> pd.DataFrame:
-    df = df.sort_values("time_s")
+def _judged_part(df: Columns, params: ParameterSet,
+                 window_s: tuple[float, float] | None) -> Columns:
+    df = df.rows(np.argsort(df["time_s"], kind="stable"))
     keep = np.ones(len(df), dtype=bool)
-    t = df["time_s"].to_numpy()
+    t = df["time_s"]
     if window_s is not None:
         keep &= (t >= window_s[0] - 1e-9) & (t <= window_s[1] + 1e-9)
     if "distance_m" in df:
         finish_m = params.track["distance_ft"] * FT_TO_M + params.track["rollout_m"]
-        past = np.nonzero(df["distance_m"].to_numpy() >= finish_m)[0]
+        past = np.nonzero(df["distance_m"] >= finish_m)[0]
         if len(past):
             keep &= t <= t[past[0]] + 1e-9
     lift_s = params.setup.get("driver", {}).get("lift_s")
     if lift_s is not None:
         keep &= t <= lift_s + 1e-9
-    return df[keep].reset_index(drop=True)
+    return df.rows(keep)
 
 
-def _series(df: pd.DataFrame, name: str, floor_m_s: float = 1.0) -> np.ndarray | None:
+def _series(df: Columns, name: str, floor_m_s: float = 1.0) -> np.ndarray | None:
     """A channel of ``df``, or derived from others (a log's slips, as model/topfuel.py
     defines them; the tyre's with the car's slip-speed floor)."""
-    if name in df and df[name].notna().any():
-        return df[name].to_numpy(dtype=float)
+    if name in df and not np.isnan(df[name]).all():
+        return np.asarray(df[name], dtype=float)
     if name == "tyre_slip" and {"wheel_speed_m_s", "vehicle_speed_m_s"} <= set(df):
-        w, v = df["wheel_speed_m_s"].to_numpy(float), df["vehicle_speed_m_s"].to_numpy(float)
+        w, v = df["wheel_speed_m_s"], df["vehicle_speed_m_s"]
         return (w - v) / np.maximum(v, floor_m_s)
     if name == "clutch_slip" and {"engine_speed_rad_s", "driveshaft_speed_rad_s"} <= set(df):
-        e = df["engine_speed_rad_s"].to_numpy(float)
-        d = df["driveshaft_speed_rad_s"].to_numpy(float)
+        e = df["engine_speed_rad_s"]
+        d = df["driveshaft_speed_rad_s"]
         return (e - d) / np.maximum(e, 1.0)
     return None
 
 
-def _smoke(df: pd.DataFrame, params: ParameterSet) -> str | None:
+def _smoke(df: Columns, params: ParameterSet) -> str | None:
     tyre = params.car["tyre"]
     slip = _series(df, "tyre_slip", tyre["slip_speed_floor_m_s"])
     peak = pacejka_peak_slip(tyre["pacejka_B"], tyre["pacejka_C"], tyre["pacejka_E"])
     if slip is None or not math.isfinite(peak):
         return None
-    t = df["time_s"].to_numpy()
+    t = df["time_s"]
     ok = np.isfinite(slip)
     t, slip = t[ok], slip[ok]
     over = slip > peak
@@ -143,16 +144,16 @@ def _smoke(df: pd.DataFrame, params: ParameterSet) -> str | None:
             f"past the peak for {spans[k]:.2f} s from {t[starts[k]]:.2f} s")
 
 
-def _engine_rpm(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+def _engine_rpm(df: Columns) -> tuple[np.ndarray, np.ndarray] | None:
     w = _series(df, "engine_speed_rad_s")
     if w is None:
         return None
-    t = df["time_s"].to_numpy()
+    t = df["time_s"]
     ok = np.isfinite(w)
     return t[ok], w[ok] * RPM_PER_RAD_S
 
 
-def _bog(df: pd.DataFrame, params: ParameterSet) -> str | None:
+def _bog(df: Columns, params: ParameterSet) -> str | None:
     rpm = _engine_rpm(df)
     if rpm is None:
         return None
@@ -165,7 +166,7 @@ def _bog(df: pd.DataFrame, params: ParameterSet) -> str | None:
             f"after launch ({LAUNCH_S:g} s)")
 
 
-def _over_rev(df: pd.DataFrame, params: ParameterSet) -> str | None:
+def _over_rev(df: Columns, params: ParameterSet) -> str | None:
     rpm = _engine_rpm(df)
     if rpm is None:
         return None
@@ -177,13 +178,12 @@ def _over_rev(df: pd.DataFrame, params: ParameterSet) -> str | None:
     return f"over-rev: {r[k]:.0f} rpm at {t[k]:.2f} s, above the {limit:.0f} rpm rev limit"
 
 
-def _early_lockup(df: pd.DataFrame, params: ParameterSet) -> str | None:
+def _early_lockup(df: Columns, params: ParameterSet) -> str | None:
     slip = _series(df, "clutch_slip")
     if slip is None:
         return None
     ok = np.isfinite(slip)
-    t_lock = lockup_time(pd.DataFrame({"time_s": df["time_s"].to_numpy()[ok],
-                                       "clutch_slip": slip[ok]}))
+    t_lock = lockup_time(Columns({"time_s": df["time_s"][ok], "clutch_slip": slip[ok]}))
     if not (math.isfinite(t_lock) and t_lock < EARLY_LOCKUP_S):
         return None
     return (f"early lock-up: clutch locked at {t_lock:.2f} s, before {EARLY_LOCKUP_S:.2f} s "
