@@ -164,8 +164,10 @@ def main() -> int:
         print(f"{name:<28} {t * 1000:10.0f} {t / warm:7.2f}x {et:8.3f}")
     print(f"\nthe compiled model in a fresh process: compiled (empty cache) "
           f"{compile_s:.2f} s, loaded (warm cache) {load_s * 1000:.1f} ms")
-    print(f"target: at most 20 ms per run; cvodes jit {ours * 1000:.1f} ms, "
-          f"cvodes {results['cvodes'][0] * 1000:.1f} ms")
+    best_scipy = min(t for name, (t, _) in results.items() if name.startswith("scipy"))
+    print(f"goals: at most 8 ms per run (cvodes jit {ours * 1000:.1f} ms); at least 50x the "
+          f"best scipy method ({best_scipy / ours:.1f}x); the warm command under 0.5 s "
+          f"({warm:.2f} s)")
     return 0
 
 
