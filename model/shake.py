@@ -62,16 +62,23 @@ def states_of(sim: Simulation) -> np.ndarray:
     return np.asarray(sim.states, dtype=float)
 
 
-@lru_cache(maxsize=8)
-def _reduced_jacobian(f: ca.Function, n: int) -> ca.Function:
-    """df/dx restricted to the vibrating states, mapped over n instants."""
+@lru_cache(maxsize=4)
+def _point_jacobian(f: ca.Function) -> ca.Function:
+    """df/dx restricted to the vibrating states at one instant, built once per model: the
+    symbolic Jacobian is the dear part (a sweep's runs differ in their number of slipping
+    instants, and a map built per count rebuilt it for 64 of 150 trials, 4 ms each)."""
     x = ca.SX.sym("x", f.size1_in(0))
     p = ca.SX.sym("p", f.size1_in(1))
     t = ca.SX.sym("t")
     keep = list(VIBRATING)
-    J = ca.jacobian(f(x, p, t)[keep], x)[:, keep]
-    jf = ca.Function("shake_jac", [x, p, t], [ca.reshape(J, -1, 1)])
-    return jf.map(n, [False, True, False], [False])
+    J = ca.reshape(ca.jacobian(f(x, p, t)[keep], x)[:, keep], -1, 1)
+    return ca.Function("shake_jac", [x, p, t], [J])
+
+
+@lru_cache(maxsize=8)
+def _reduced_jacobian(f: ca.Function, n: int) -> ca.Function:
+    """The vibrating states' Jacobian mapped over n instants."""
+    return _point_jacobian(f).map(n, [False, True, False], [False])
 
 
 def _least_damping(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

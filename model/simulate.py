@@ -92,9 +92,11 @@ def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool
     t = ca.SX.sym("t")
     x = xs * STATE_SCALE
     none = ca.SX(0, 1)
-    dae = ca.Function("dae", [t, xs, none, p, none],
-                      [model.f(x, p, t) / STATE_SCALE, none, model.q(x, p, t) / ENERGY_SCALE,
-                       none], ca.dyn_in(), ca.dyn_out())
+    # common subexpressions merged (ca.cse): the right-hand side 3275 -> 2817 operations,
+    # the quadratures, which share most of theirs, 881 -> 46 more
+    ode, quad = ca.cse([model.f(x, p, t) / STATE_SCALE, model.q(x, p, t) / ENERGY_SCALE])
+    dae = ca.Function("dae", [t, xs, none, p, none], [ode, none, quad, none], ca.dyn_in(),
+                      ca.dyn_out())
     xo = ca.SX.sym("x", model.nx)
     yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)])
     if not jit:
