@@ -7,7 +7,8 @@ each run's last trajectory, along which it integrates that run's sensitivities w
 Jacobian at the same point is asked for; only residual rows, mesh states and Jacobian rows
 travel back. The workers are forked after the problem is built: they share its functions
 and compiled libraries and pickle nothing of CasADi. They ignore Ctrl-C (the fit stops them);
-a worker that dies leaves the pool, whose work goes on in this process.
+a worker that dies, or whose step raises, leaves the pool, and its runs go on in this
+process.
 """
 
 from __future__ import annotations
@@ -107,6 +108,16 @@ class RunPool:
             self.conns.append(parent)
             self.procs.append(proc)
         self.alive = [True] * workers
+        self.errors: list[str] = []  # what the retired workers said
+
+    def _retire(self, k: int) -> None:
+        """Worker ``k`` leaves the pool (killed); this process does its runs from now on."""
+        self.alive[k] = False
+        with contextlib.suppress(OSError):
+            self.conns[k].close()
+        if self.procs[k].is_alive():
+            self.procs[k].kill()
+        self.procs[k].join()
 
     def _ask(self, msg: tuple) -> list:
         """Per run (in run order) what the workers answer to ``msg``; the runs of a worker
@@ -125,10 +136,12 @@ class RunPool:
                     answer = conn.recv()
                 except (EOFError, OSError):
                     self.alive[k] = False
+            if answer is not None and answer[0] == "error":  # its state is not to be trusted:
+                self.errors.append(answer[1])  # retired, and its runs done here (where a
+                self._retire(k)                # failure of the run itself raises in full)
+                answer = None
             if answer is None:
                 answer = ("ok", [self._here(msg, r) for r in self.owned[k]])
-            if answer[0] == "error":
-                raise RuntimeError(f"a worker process of the joint fit failed: {answer[1]}")
             for r, part in zip(self.owned[k], answer[1], strict=True):
                 out[r] = part
         return out
@@ -157,7 +170,7 @@ class RunPool:
             with contextlib.suppress(OSError):
                 if self.alive[k] and wait:
                     conn.send(("stop",))
-            conn.close()
+                conn.close()
         for proc in self.procs:
             proc.join(timeout=2.0 if wait else 0.0)
             if proc.is_alive():

@@ -81,6 +81,36 @@ def test_a_killed_worker_leaves_the_same_figures(joint):
     np.testing.assert_allclose(J2, J, rtol=0, atol=1e-12)
 
 
+def test_a_worker_whose_step_raises_is_retired_and_the_fit_goes_on(joint, monkeypatch):
+    """A worker's step that raises (its state, not the run: the same step passes here) costs
+    the worker, not the fit. Control: a step that raises here too raises in full."""
+    prob, sharp, z = joint
+    R, _, _, trajs = polish.simulate(prob, z, sharp)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    parent, real = os.getpid(), polish.simulate_run
+
+    def broken_in_workers(*a, **kw):
+        if os.getpid() != parent:
+            raise MemoryError("worker out of memory")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(polish, "simulate_run", broken_in_workers)
+    with run_pool.attached(prob, 2) as pool:  # forked after the patch: the workers raise
+        R2, _, _, t2 = polish.simulate(prob, z, sharp)
+        J2 = polish.simulated_jacobian(prob, z, sharp, t2)
+        assert pool.alive == [False, False]
+        assert pool.errors == ["MemoryError: worker out of memory"] * 2
+    np.testing.assert_allclose(R2, R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J2, J, rtol=0, atol=1e-12)
+
+    def broken(*a, **kw):
+        raise ValueError("a bad run")
+
+    monkeypatch.setattr(polish, "simulate_run", broken)
+    with run_pool.attached(prob, 2), pytest.raises(ValueError, match="a bad run"):
+        polish.simulate(prob, z, sharp)
+
+
 def test_no_workers_for_one_run_or_one_core():
     assert run_pool.usable_workers(1) == 0
     assert run_pool.usable_workers(6, requested=1) == 0
