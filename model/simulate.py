@@ -77,16 +77,18 @@ def _smooth_runner(model: topfuel.TopFuel, np_: int, grid: tuple, rtol: float, a
     return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid))
 
 
-# BDF orders up to 3: the smooth releases and steps (fingers, timers, the lock-up knee) have
-# large higher derivatives that bound the steps of orders 4-5 (a 4.5 s run: 3221 steps at
-# order 5, 2743 at 4, 2576 at 3, 4369 at 2); the trajectory moves by 2.9 mm in 390 m and the
-# ET by 18 us, against 1 us at order 5, both measured from a run at 1e-10 tolerances
-MAX_BDF_ORDER = 3
+# BDF orders up to 3 at the default tolerances: the smooth releases and steps (fingers,
+# timers, the lock-up knee) have large higher derivatives that bound the steps of orders 4-5
+# (a 4.5 s run at 1e-6: 3221 steps at order 5, 2743 at 4, 2576 at 3, 4369 at 2; the ET moves
+# 18 us from a run at 1e-10 tolerances, against 1 us at order 5). Tighter, the higher orders
+# win again (at 1e-7: 3405 steps at order 5, 4508 at 3): there CVODES keeps its 5
+LOW_ORDER_RTOL = 1e-6  # at this relative tolerance and looser
+LOW_BDF_ORDER = 3
 
 
 def _cvodes_opts(rtol: float, atol: float) -> dict:
     return {"reltol": rtol, "abstol": atol, "max_num_steps": 200000,
-            "max_order": MAX_BDF_ORDER}
+            "max_order": LOW_BDF_ORDER if rtol >= LOW_ORDER_RTOL else 5}
 
 
 @lru_cache(maxsize=16)
