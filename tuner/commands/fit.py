@@ -56,7 +56,7 @@ def register(sub) -> None:
                    help="collocation intervals per second (default: %(default)s)")
     p.add_argument("--degree", type=int, default=3, help="Radau degree (default: 3)")
     p.add_argument("--max-rate-hz", type=float, default=None,
-                   help="thin the samples to at most this rate")
+                   help="thin each channel's samples to at most this rate (Hz)")
     p.add_argument("--sigma", action="append", default=[], metavar="CHANNEL=VALUE",
                    help="noise sigma of a channel in SI (repeatable)")
     p.add_argument("--skip-start", type=float, default=0.05, metavar="S",
