@@ -90,22 +90,16 @@ def channel_fits(prob: Problem, R: np.ndarray) -> list[ChannelFit]:
     time (model error: for AR(1) residuals the information of n samples is that of
     n (1 - rho) / (1 + rho) independent ones)."""
     out = []
-    for rn in prob.runs:
-        nch = rn.data.y.shape[0]
-        r_run = R[rn.r_start:rn.r_start + len(rn.obs_idx)]
-        ch = rn.obs_idx % nch
-        for c in range(nch):
-            r = r_run[ch == c]
-            if len(r) < 3:
-                continue
-            rms2 = float(np.mean(r**2))
-            rc = r - r.mean()
-            den = float(rc @ rc)
-            rho = float(rc[:-1] @ rc[1:] / den) if den > 0 else 0.0
-            rho = min(max(rho, -0.5), MAX_LAG1)
-            kappa = max(1.0, rms2) * max(1.0, (1.0 + rho) / (1.0 - rho))
-            out.append(ChannelFit(rn.data.name, rn.data.channels[c], float(np.sqrt(rms2)), rho,
-                                  kappa))
+    for d, c, r, _ in prob.channel_residuals(R):
+        if len(r) < 3:
+            continue
+        rms2 = float(np.mean(r**2))
+        rc = r - r.mean()
+        den = float(rc @ rc)
+        rho = float(rc[:-1] @ rc[1:] / den) if den > 0 else 0.0
+        rho = min(max(rho, -0.5), MAX_LAG1)
+        kappa = max(1.0, rms2) * max(1.0, (1.0 + rho) / (1.0 - rho))
+        out.append(ChannelFit(d.name, d.channels[c], float(np.sqrt(rms2)), rho, kappa))
     return out
 
 

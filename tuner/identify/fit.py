@@ -114,17 +114,12 @@ STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends t
 def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
     """The largest RMS over sigma of one channel of one run in the launch, and its name."""
     worst, name = 0.0, ""
-    for rn in prob.runs:
-        d = rn.data
-        nch = len(d.channels)
-        r = R[rn.r_start: rn.r_start + len(rn.obs_idx)]
-        t = d.t_s[rn.obs_idx // nch]
-        for k, c in enumerate(d.channels):
-            m = (rn.obs_idx % nch == k) & (t < LAUNCH_LAST_S)
-            if m.sum() >= 3:
-                v = float(np.sqrt(np.mean(r[m] ** 2)))
-                if v > worst:
-                    worst, name = v, f"{d.name} {c}"
+    for d, k, r, t in prob.channel_residuals(R):
+        m = t < LAUNCH_LAST_S
+        if m.sum() >= 3:
+            v = float(np.sqrt(np.mean(r[m] ** 2)))
+            if v > worst:
+                worst, name = v, f"{d.name} {d.channels[k]}"
     return worst, name
 
 

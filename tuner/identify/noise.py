@@ -37,18 +37,14 @@ def misfit_over_noise(prob: Problem, R: np.ndarray) -> tuple[float, str]:
     """The largest residual RMS over the log's own noise, of one channel of one run, from
     the residual rows ``R`` of ``prob``, and that channel's name."""
     worst, name = 0.0, ""
-    for rn in prob.runs:
-        d = rn.data
-        nch = len(d.channels)
-        r = R[rn.r_start: rn.r_start + len(rn.obs_idx)] * rn.sig_vec  # SI
-        noise = log_noise(d)
-        for k, c in enumerate(d.channels):
-            m = rn.obs_idx % nch == k
-            if m.sum() < 20 or not np.isfinite(noise[k]):
-                continue
-            if noise[k] <= 0.0:  # a constant channel: judged against its sigma
-                noise[k] = float(d.sigma[k])
-            v = float(np.sqrt(np.mean(r[m] ** 2))) / noise[k]
-            if v > worst:
-                worst, name = v, f"{d.name} {c}"
+    noises = {}
+    for d, k, r, _ in prob.channel_residuals(R):
+        noise = noises.setdefault(d.name, log_noise(d))[k]
+        if len(r) < 20 or not np.isfinite(noise):
+            continue
+        if noise <= 0.0:  # a constant channel: judged against its sigma
+            noise = float(d.sigma[k])
+        v = float(np.sqrt(np.mean((r * d.sigma[k]) ** 2))) / noise  # SI over SI
+        if v > worst:
+            worst, name = v, f"{d.name} {d.channels[k]}"
     return worst, name

@@ -11,6 +11,7 @@ and track parameters are per run.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -374,6 +375,20 @@ class Problem:
         t = self.runs[r].data.t_s
         k = self.runs[r].hit_k
         return t if k is None else np.maximum(t - self.hit_offset_s(z, r), 0.0)
+
+    def channel_residuals(self, R: np.ndarray
+                          ) -> Iterator[tuple[RunData, int, np.ndarray, np.ndarray]]:
+        """Per run and channel of the residual rows ``R`` (data rows first, in sigmas):
+        (the run's data, the channel's index, its residuals, their sample times)."""
+        for rn in self.runs:
+            d = rn.data
+            nch = len(d.channels)
+            r = R[rn.r_start: rn.r_start + len(rn.obs_idx)]
+            t = d.t_s[rn.obs_idx // nch]
+            ch = rn.obs_idx % nch
+            for k in range(nch):
+                m = ch == k
+                yield d, k, r[m], t[m]
 
     def prior_values(self) -> np.ndarray:
         """The prior (file) value of each free parameter's first target (0 for a hit
