@@ -104,8 +104,8 @@ def run_metrics(sim, shake: bool = True) -> dict:
     after = rpm[run["time_s"] >= 0.3]
     out["engine_rpm_min_after_0_3s"] = float(after.min())
     out["engine_rpm_max_after_0_3s"] = float(after.max())
-    audit = energy_audit(run)
-    out["energy_residual"] = audit["residual_fraction"]
+    if "engine_work_J" in run:  # (a run simulated with energy=False has no audit)
+        out["energy_residual"] = energy_audit(run)["residual_fraction"]
     t_all = df["time_s"]
     if t_all[-1] >= 2.5:  # the Racepak reading point the press quotes (facts.md)
         out["accel_g_at_2_5s"] = float(np.interp(2.5, t_all, df["accel_m_s2"])) / G_M_S2

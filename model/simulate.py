@@ -71,8 +71,8 @@ class _Runner:
 
 @lru_cache(maxsize=32)
 def _smooth_runner(model: topfuel.TopFuel, np_: int, grid: tuple, rtol: float, atol: float,
-                   jit: bool) -> _Runner:
-    dae, yfun = _smooth_functions(model, np_, jit)
+                   jit: bool, energy: bool = True) -> _Runner:
+    dae, yfun = _smooth_functions(model, np_, jit, energy)
     integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]), _cvodes_opts(rtol, atol))
     return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid))
 
@@ -92,11 +92,11 @@ def _cvodes_opts(rtol: float, atol: float) -> dict:
 
 
 @lru_cache(maxsize=16)
-def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool
+def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool, energy: bool = True
                       ) -> tuple[ca.Function, ca.Function]:
-    """The DAE (scaled states, energy quadratures) and the output function ``y(x, p, t)``;
-    with ``jit``, compiled (model/jit_cache.py: once per machine), else interpreted. Without
-    a compiler: interpreted, with one warning."""
+    """The DAE (scaled states; with ``energy``, the energy quadratures) and the output
+    function ``y(x, p, t)``; with ``jit``, compiled (model/jit_cache.py: once per machine),
+    else interpreted. Without a compiler: interpreted, with one warning."""
     xs = ca.SX.sym("xs", model.nx)
     p = ca.SX.sym("p", np_)
     t = ca.SX.sym("t")
@@ -104,7 +104,10 @@ def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool
     none = ca.SX(0, 1)
     # common subexpressions merged (ca.cse): the right-hand side 3275 -> 2817 operations,
     # the quadratures, which share most of theirs, 881 -> 46 more
-    ode, quad = ca.cse([model.f(x, p, t) / STATE_SCALE, model.q(x, p, t) / ENERGY_SCALE])
+    if energy:
+        ode, quad = ca.cse([model.f(x, p, t) / STATE_SCALE, model.q(x, p, t) / ENERGY_SCALE])
+    else:
+        ode, quad = ca.cse(model.f(x, p, t) / STATE_SCALE), none
     dae = ca.Function("dae", [t, xs, none, p, none], [ode, none, quad, none], ca.dyn_in(),
                       ca.dyn_out())
     xo = ca.SX.sym("x", model.nx)
@@ -156,7 +159,8 @@ def _frame(model, ys, ts, xs, qs) -> tuple[Columns, np.ndarray]:
     ys = np.asarray(ys)
     cols = {"time_s": np.asarray(ts, dtype=float)}
     cols.update((name, ys[i]) for i, name in enumerate(model.outputs))
-    cols.update((name, np.asarray(qs[i])) for i, name in enumerate(topfuel.ENERGY))
+    if qs is not None:  # the energy terms (not integrated for a run that needs no audit)
+        cols.update((name, np.asarray(qs[i])) for i, name in enumerate(topfuel.ENERGY))
     cols["clutch_heat_J"] = np.asarray(xs[9])
     return Columns(cols), np.asarray(xs)
 
@@ -164,14 +168,16 @@ def _frame(model, ys, ts, xs, qs) -> tuple[Columns, np.ndarray]:
 def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: float | None = None,
              rate_hz: float = 100.0, sharpness: Sharpness | None = None,
              rtol: float = 1e-6, atol: float = 1e-6, switched_step_s: float = 1e-3,
-             jit: bool = False) -> Simulation:
+             jit: bool = False, energy: bool = True) -> Simulation:
     """Run the car from the hit to the finish line of the track (a little beyond, so the trap
     speed is defined; at most 12 s), or to ``t_end_s``.
 
     ``rate_hz`` is the output rate. ``jit`` runs the equations compiled with the system C
     compiler, about twice as fast: compiled once per machine (seconds) and cached on disk
     (``TOPFUEL_JIT_CACHE``, model/jit_cache.py), later loaded in milliseconds.
-    Tolerances apply to the scaled states (``STATE_SCALE``)."""
+    Tolerances apply to the scaled states (``STATE_SCALE``). ``energy=False`` (smooth only)
+    leaves the energy quadratures out (no energy audit, the same trajectory: CVODES does not
+    control their error), which a sweep does not read."""
     t0 = time.perf_counter()
     lay, p = build(params, sharpness)
     model = topfuel.build(lay, formulation)
@@ -179,7 +185,7 @@ def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: floa
     horizon = t_end_s if t_end_s is not None else 5.5
     while True:
         if formulation == "smooth":
-            df, xs = _run_smooth(model, lay, p, horizon, rate_hz, rtol, atol, jit)
+            df, xs = _run_smooth(model, lay, p, horizon, rate_hz, rtol, atol, jit, energy)
         else:
             df, xs = _run_switched(model, lay, p, horizon, rate_hz, switched_step_s, rtol, atol)
         if t_end_s is not None or df["distance_m"][-1] > distance_m + 1.0:
@@ -192,16 +198,17 @@ def simulate(params: ParameterSet, formulation: str = "smooth", *, t_end_s: floa
     return Simulation(df, params, formulation, time.perf_counter() - t0, lay, p, xs)
 
 
-def _run_smooth(model, lay, p, t_end, rate_hz, rtol, atol, jit):
+def _run_smooth(model, lay, p, t_end, rate_hz, rtol, atol, jit, energy=True):
     grid = _grid(t_end, rate_hz)
-    run = _smooth_runner(model, lay.size, tuple(grid), rtol, atol, jit)
+    run = _smooth_runner(model, lay.size, tuple(grid), rtol, atol, jit, energy)
     x0 = np.asarray(model.x0(p)).ravel()
     try:
         res = run.integrator(x0=x0 / STATE_SCALE, p=p)
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed: {str(exc).splitlines()[-1]}") from None
     xs = np.hstack([x0[:, None], np.asarray(res["xf"]) * STATE_SCALE[:, None]])
-    qs = np.hstack([np.zeros((len(topfuel.ENERGY), 1)), np.asarray(res["qf"]) * ENERGY_SCALE])
+    qs = (np.hstack([np.zeros((len(topfuel.ENERGY), 1)), np.asarray(res["qf"]) * ENERGY_SCALE])
+          if energy else None)
     ys = run.outputs(xs, p, grid[None, :])
     return _frame(model, ys, grid, xs, qs)
 

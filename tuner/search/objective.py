@@ -65,7 +65,7 @@ def shake_function() -> Callable[[ParameterSet], float] | None:
 
 def simulate_metrics(ps: ParameterSet) -> dict[str, float]:
     """The model's run metrics (the default evaluation)."""
-    return simulate(ps, jit=True).metrics()
+    return simulate(ps, jit=True, energy=False).metrics()
 
 
 def worker_tag() -> str:
@@ -134,7 +134,8 @@ class Objective:
         try:
             ps = self.space.apply(params)
             if self.evaluate is simulate_metrics:  # one simulation for metrics and shake
-                sim = simulate(ps, jit=True)  # compiled once per worker, then ~2x faster
+                # compiled once per machine; no energy audit (24 % of a run, never read)
+                sim = simulate(ps, jit=True, energy=False)
                 metrics = dict(sim.metrics(shake=self.shake is not None))
                 warnings = flags(sim, ps)
             else:

@@ -80,7 +80,7 @@ def load_posterior(study: Study) -> post_mod.Posterior:
 def run_metrics(ps: ParameterSet, shake: bool) -> dict[str, float] | None:
     """The run's metrics, or None when it does not reach the finish line."""
     try:
-        return dict(simulate(ps, jit=True).metrics(shake=shake))
+        return dict(simulate(ps, jit=True, energy=False).metrics(shake=shake))
     except (SimulationError, ModelInputError) as exc:
         interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C: not a failed run
         return None
