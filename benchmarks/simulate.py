@@ -164,8 +164,11 @@ def main() -> int:
         print(f"{name:<28} {t * 1000:10.0f} {t / warm:7.2f}x {et:8.3f}")
     print(f"\nthe compiled model in a fresh process: compiled (empty cache) "
           f"{compile_s:.2f} s, loaded (warm cache) {load_s * 1000:.1f} ms")
-    best_np = min(t for name, (t, _) in results.items() if name.endswith("numpy"))
-    best_c = min(t for name, (t, _) in results.items() if name.endswith("C + jac"))
+    def best(kind: str) -> float:  # of the solves that reached the end
+        return min((t for name, (t, d) in results.items() if name.endswith(kind)
+                    and np.isfinite(d)), default=float("nan"))
+
+    best_np, best_c = best("numpy"), best("C + jac")
     print(f"goals: at most 8 ms per run (cvodes jit {ours * 1000:.1f} ms); at least 50x the "
           f"best scipy method on the numpy equations ({best_np / ours:.1f}x; the compiled "
           f"peer {best_c / ours:.1f}x); the warm command under 0.5 s ({warm:.2f} s)")

@@ -4,13 +4,15 @@ that a run's numbers need no pandas (0.3 s of a 0.5 s ``tuner simulate`` is pand
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import ItemsView, Iterator, KeysView, Mapping
 
 import numpy as np
 
 
-class Columns(Mapping):
-    """Read-only mapping of channel name to a 1-D array; ``rows(keep)`` selects samples."""
+class Columns:
+    """Channel name to a 1-D array, read as a DataFrame's columns are: ``cols[name]``,
+    ``name in cols``, iteration over the names, ``len(cols)`` the number of samples (so not a
+    ``Mapping``, whose length counts keys); ``rows(keep)`` selects samples."""
 
     def __init__(self, data: Mapping[str, np.ndarray]):
         self._d = {k: np.asarray(v) for k, v in data.items()}
@@ -27,6 +29,15 @@ class Columns(Mapping):
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self._d[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._d
+
+    def keys(self) -> KeysView[str]:
+        return self._d.keys()
+
+    def items(self) -> ItemsView[str, np.ndarray]:
+        return self._d.items()
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._d)

@@ -102,8 +102,8 @@ def run_metrics(sim, shake: bool = True) -> dict:
     out["wear_mm"] = float(run["wear_m"][-1] * 1000.0)
     rpm = run["engine_speed_rad_s"] * 30.0 / np.pi
     after = rpm[run["time_s"] >= 0.3]
-    out["engine_rpm_min_after_0_3s"] = float(after.min())
-    out["engine_rpm_max_after_0_3s"] = float(after.max())
+    out["engine_rpm_min_after_0_3s"] = float(after.min()) if after.size else float("nan")
+    out["engine_rpm_max_after_0_3s"] = float(after.max()) if after.size else float("nan")
     if "engine_work_J" in run:  # (a run simulated with energy=False has no audit)
         out["energy_residual"] = energy_audit(run)["residual_fraction"]
     t_all = df["time_s"]

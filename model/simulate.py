@@ -33,7 +33,8 @@ FT_TO_M = 0.3048
 class Simulation:
     """Every output channel on the time grid, the energy terms, and the inputs used.
     ``columns`` holds them as numpy arrays; ``data`` is the same as a DataFrame (built on
-    first use: the metrics read the arrays, and pandas loads only when asked for)."""
+    first use: the metrics read the arrays, and pandas loads only when asked for). ``data``
+    is a copy: the metrics read ``columns``, whatever is done to the frame."""
 
     columns: Columns
     params: ParameterSet

@@ -75,7 +75,8 @@ def flags(run, params: ParameterSet, *, window_s: tuple[float, float] | None = N
     """One warning line per implausible feature of ``run`` (a ``Simulation`` or a frame with
     ``time_s``); ``params`` gives the tyre, the rev limit and the finish line. Only the part
     from the hit to the finish line (and inside ``window_s``, s after the hit) is judged."""
-    table = run.columns if isinstance(getattr(run, "columns", None), Columns) else run
+    table = (run.columns if isinstance(getattr(run, "columns", None), Columns)
+             else getattr(run, "data", run))  # a Simulation, a logged run, or a frame
     df = _judged_part(Columns.of(table), params, window_s)
     if len(df) < 2:
         return []

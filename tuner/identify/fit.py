@@ -290,10 +290,12 @@ def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian:
                t0: float, log: Callable[[str], None] | None) -> FitResult:
     """The collocation's result, unless the converged shooting fit it was started after
     (``runner_up``, off the noise floor) fits better: compared on the collocation result's
-    own samples (its window may leave the launch out), at the same widths. On the SYNTHETIC
+    own samples (its window may leave the launch out), at the same widths (against the
+    collocation's own objective when its result was not refined on the simulated model,
+    which leans towards the collocation). On the SYNTHETIC
     ref01 with the fit report's recipe the collocation failed and its fallback ended at
     cost 826 without the launch, where the discarded shooting fit had cost 192 with it."""
-    prob, sh, target, R, why, launch_in = runner_up
+    prob, sh, target, R, why, launch_in, t_build, t_shoot = runner_up
     mine = np.inf
     if res.success and res.problem is not None:
         r = polish_mod.simulate(res.problem, sh.z, target)
@@ -304,7 +306,7 @@ def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian:
         theirs = f"cost {mine:.6g} against {res.cost:.6g}" if res.success else res.status
         log(f"  the shooting fit fits better than the collocation's result ({theirs}): "
             f"it is kept")
-    best = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t0, R)
+    best = _from_shooting(prob, sh, target, with_covariance, hessian, t_build, t_shoot, R)
     best.method = "single shooting over growing windows (the collocation ended worse)"
     best.warnings.insert(0, f"the fit ends off the noise floor: {why}; the model misses "
                             f"something this log shows (see the misfit per channel)")
@@ -330,7 +332,7 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
             f"{n_workers or 'this'} process{'es' if n_workers else ''}")
     target = problem.sharpness_vector(model.Sharpness())
     t1 = time.perf_counter()
-    with run_pool.attached(prob, n_workers):
+    with run_pool.attached(prob, n_workers) as pool:
         sh = shooting_mod.shoot(prob, np.zeros(prob.n_z), target,
                                 max_iter=min(max_iter, SHOOTING_MAX_ITER),
                                 coarse_max_iter=JOINT_COARSE_MAX_ITER,
@@ -338,6 +340,8 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
     sh.label = f"joint single shooting over {len(runs)} runs (sensitivity LM)"
     if log:
         log(sh.line())
+        for err in pool.errors if pool is not None else ():
+            log(f"  a worker process failed and left its runs to this one: {err}")
     if not sh.converged:
         if log:
             log("  joint shooting did not converge: the collocation takes over")
@@ -371,11 +375,12 @@ def _from_shooting(prob, sh, target, with_covariance: bool, hessian: str, t0: fl
 
 def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per_s, degree,
                     hessian, max_rate_hz, max_iter, prior_scale, with_covariance, smooth_sd,
-                    log, **_) -> FitResult | None:
+                    log, **_) -> tuple[FitResult | None, tuple | None]:
     """Single shooting over the growing windows of the collocation (the launch left out
     until the whole run), kept only when it ends at the noise floor the log itself shows
     (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
-    launch (``LAUNCH_MISFIT_SIGMA``); else None, and the collocation fits."""
+    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). Else the collocation fits: (None,
+    the converged shooting fit for ``_better_of``, or None when it did not converge)."""
     t0 = time.perf_counter()
     prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
                   max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
@@ -407,7 +412,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     if why:
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
-        return None, (prob, sh, target, r[0], why, launch_in)
+        return None, (prob, sh, target, r[0], why, launch_in, t0, t1)
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     res.method = (f"single shooting over growing windows (every channel within "
                   f"{worst:.2f}x the noise the log shows)")

@@ -37,9 +37,11 @@ def misfit_over_noise(prob: Problem, R: np.ndarray) -> tuple[float, str]:
     """The largest residual RMS over the log's own noise, of one channel of one run, from
     the residual rows ``R`` of ``prob``, and that channel's name."""
     worst, name = 0.0, ""
-    noises = {}
+    noises: dict[int, np.ndarray] = {}  # per run (by identity: names may repeat)
     for d, k, r, _ in prob.channel_residuals(R):
-        noise = noises.setdefault(d.name, log_noise(d))[k]
+        if id(d) not in noises:
+            noises[id(d)] = log_noise(d)
+        noise = noises[id(d)][k]
         if len(r) < 20 or not np.isfinite(noise):
             continue
         if noise <= 0.0:  # a constant channel: judged against its sigma

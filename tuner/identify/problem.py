@@ -266,7 +266,8 @@ def run_data(run, ps: model.ParameterSet, window: tuple[float, float] | None = N
              max_rate_hz: float | None = None) -> RunData:
     """Measured channels of ``run`` (an object with ``data``, ``window``, ``name``) in a window.
 
-    ``max_rate_hz`` thins the samples (every k-th row), which keeps small test fits fast."""
+    ``max_rate_hz`` thins each channel to at most one sample in each 1 / max_rate_hz s (its
+    first), which keeps small test fits fast."""
     df = run.data
     if "time_s" not in df:
         raise UserError(f"run {run.name}: no time_s column")
@@ -283,16 +284,15 @@ def run_data(run, ps: model.ParameterSet, window: tuple[float, float] | None = N
     chans = [c for c in (channels or list(sig)) if c in df.columns and c in sig]
     keep = (t_all >= lo - 1e-9) & (t_all <= hi + 1e-9)
     cols = {c: np.where(keep, df[c].to_numpy(float), np.nan) for c in chans}
-    if max_rate_hz:  # each channel thinned at its own rate, on the clock's multiples of the
-        for c, col in cols.items():  # step (so the channels' samples coincide): a stride
-            idx = np.flatnonzero(np.isfinite(col))  # over the union's rows missed a slower
-            if idx.size >= 2:  # channel whenever the window began on a row without it
-                dt = float(np.median(np.diff(t_all[idx])))
-                step = max(1, int(round(1.0 / (max_rate_hz * dt))))
-                idx = idx[np.round(t_all[idx] / dt).astype(np.int64) % step == 0]
-                thin = np.full_like(col, np.nan)
-                thin[idx] = col[idx]
-                cols[c] = thin
+    if max_rate_hz:  # each channel thinned on its own: its first sample in each bin of
+        bin_s = 1.0 / max_rate_hz  # 1 / max_rate_hz s from t = 0 (at most that rate, whatever
+        for c, col in cols.items():  # the channel's rate, phase or clock drift; channels
+            idx = np.flatnonzero(np.isfinite(col))  # on one clock share their stamps). A
+            b = np.floor(t_all[idx] / bin_s + 1e-6)  # stride over the union's rows missed
+            idx = idx[np.r_[True, b[1:] != b[:-1]]] if idx.size else idx  # a slower channel
+            thin = np.full_like(col, np.nan)  # whenever the window began on a row without it
+            thin[idx] = col[idx]
+            cols[c] = thin
     chans = [c for c in chans if np.isfinite(cols[c]).sum() >= 3]
     if not chans:
         raise UserError(f"run {run.name}: no measured channel the model can fit in the window "

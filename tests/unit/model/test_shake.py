@@ -58,3 +58,18 @@ def test_modes_at_excludes_rigid_body_and_integrators(sim):
     md = shake.modes_at(sim, 1.0)
     assert md.n >= 1 and len(md.state_names) == len(shake.VIBRATING)
     assert np.all(md.frequency_hz > 0.5)
+
+
+def test_the_jacobian_is_built_once_per_model_for_any_count_of_instants(base, sim):
+    """Two runs slipping over different numbers of instants: one symbolic Jacobian, two maps
+    of it; the margin of each equals the one from a Jacobian built afresh for it."""
+    other = model.simulate(base.set("engine.launch_rpm", 5000.0))
+    shake._point_jacobian.cache_clear()
+    shake._reduced_jacobian.cache_clear()
+    a, b = shake.shake_margin_of(sim), shake.shake_margin_of(other)
+    assert len(a.times_s) != len(b.times_s)  # the control: the counts do differ
+    assert shake._point_jacobian.cache_info().misses == 1
+    assert shake._reduced_jacobian.cache_info().misses == 2
+    shake._point_jacobian.cache_clear()
+    shake._reduced_jacobian.cache_clear()
+    assert shake.shake_margin_of(other).margin == b.margin

@@ -77,24 +77,41 @@ def test_run_data_channels_and_errors(ps):
         problem.run_data(none, ps)
 
 
-
 def test_thinning_keeps_a_slower_channel_whatever_the_window_start(ps):
     """A 50 Hz cannon on every other row of a 100 Hz log, thinned to 50 Hz from a window that
     starts on a row without it: the cannon keeps all its samples, the 100 Hz channels keep
-    every other one, on the cannon's rows."""
+    one in each 20 ms from t = 0, on the cannon's stamps after the first."""
     cannon = np.full(201, np.nan)
     cannon[::2] = 4.0e6
     run = _run(cannon_pressure_Pa=cannon)
     d = problem.run_data(run, ps, window=(0.05, 2.0), max_rate_hz=50.0)
     assert d.channels == ["engine_speed_rad_s", "driveshaft_speed_rad_s", "cannon_pressure_Pa"]
-    finite = np.isfinite(d.y).sum(axis=1)
-    assert list(finite) == [98, 98, 98]  # 0.06, 0.08, ..., 2.00 s
-    assert np.isfinite(d.y).all()  # the thinned channels share their time stamps
-    assert np.allclose(np.diff(d.t_s), 0.02)
+    assert list(np.isfinite(d.y).sum(axis=1)) == [99, 99, 98]  # 0.05, 0.06 ... 2.00 s
+    assert np.isfinite(d.y[:, 1:]).all()  # from 0.06 s the channels share their stamps
+    assert np.allclose(np.diff(d.t_s[1:]), 0.02)
     # control: the former stride over the union's rows from the window's first row (0.05 s)
     # lands only on rows without the cannon, which then dropped out of the fit
     rows = np.flatnonzero(run.data["time_s"].to_numpy() >= 0.05 - 1e-9)[::2]
     assert np.isfinite(cannon[rows]).sum() == 0
+
+
+def test_thinning_is_at_most_the_rate_on_any_phase_or_drifting_clock(ps):
+    """The cannon on the odd rows, or a logger clock 0.1 % slow stamped to the ms: never more
+    than one sample in a 1 / max_rate_hz bin, none of the channel lost."""
+    odd = np.full(201, np.nan)
+    odd[1::2] = 4.0e6
+    d = problem.run_data(_run(cannon_pressure_Pa=odd), ps, max_rate_hz=50.0)
+    assert np.isfinite(d.y[2]).sum() == 100  # every one of its samples (0.01, 0.03, ...)
+    t = np.round(np.arange(0, 400) * 0.00999, 3)  # ms stamps of a slow 100 Hz clock
+    drift = SyntheticRun("drift", pd.DataFrame({"time_s": t, "engine_speed_rad_s": 800.0 + t}),
+                         (0.0, float(t[-1])))
+    for rate in (50.0, 30.0):
+        d = problem.run_data(drift, ps, max_rate_hz=rate)
+        bins = np.floor(d.t_s * rate + 1e-6)
+        assert len(np.unique(bins)) == len(bins)  # one sample a bin at most
+        assert len(bins) >= np.floor(t[-1] * rate)  # and every bin kept
+        assert np.diff(d.t_s).max() < 2.0 / rate
+
 
 def test_assign_writes_si_values_back_in_file_units(ps):
     docs = copy.deepcopy(ps.to_docs())

@@ -31,14 +31,14 @@ def _sigint_in(delay_s: float) -> threading.Timer:
 
 def test_control_cvodes_swallows_a_plain_keyboard_interrupt():
     """The upstream behaviour this module exists for (a control: no tuner code involved).
-    Whichever of CVODES's calls sees the interrupt fails (the right-hand side's, usually, or
-    the Jacobian's setup): any CVODES failure is the swallowed interrupt."""
+    Whichever of CVODES's calls sees the interrupt fails: the right-hand side's, usually, or
+    the Jacobian's (its setup)."""
     F = _slow_integrator()
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
     err, sys.stderr = sys.stderr, io.StringIO()
     try:
         _sigint_in(0.2)
-        with pytest.raises(RuntimeError, match=r"CV_[A-Z]+_FAIL"):
+        with pytest.raises(RuntimeError, match=r"CV_(RHSFUNC|LSETUP|JACFUNC)_FAIL"):
             F(x0=[1.0, 0.0])
     finally:
         sys.stderr = err
