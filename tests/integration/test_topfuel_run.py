@@ -374,3 +374,11 @@ def test_a_run_without_the_energy_terms_is_the_same_run():
     assert "energy_residual" in m_full and "energy_residual" not in m_bare
     assert {k: v for k, v in m_full.items() if k not in ("energy_residual", "wall_s")} == {
         k: v for k, v in m_bare.items() if k != "wall_s"}
+
+
+def test_metrics_of_a_run_shorter_than_the_launch_window():
+    """A run cut at 0.25 s (a fit's first window) has no engine speed after 0.3 s: nan, and
+    the rest of its metrics."""
+    m = model.simulate(model.ParameterSet.load(), t_end_s=0.25, jit=True).metrics(shake=False)
+    assert math.isnan(m["engine_rpm_min_after_0_3s"]) and math.isnan(m["et_60ft_s"])
+    assert 0.0 < m["peak_accel_g"] < 6.0

@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from model import ParameterSet, simulate
+from tuner.identify.synthetic import SyntheticRun
 from tuner.plausibility import (
     BOG_RPM,
     EARLY_LOCKUP_S,
@@ -71,6 +72,8 @@ def test_tyre_smoke_from_a_logs_wheel_and_vehicle_speed(params):
     assert flags(df, params) == []
     df.loc[(df.time_s >= 1.0) & (df.time_s < 1.5), "wheel_speed_m_s"] *= 1.5
     assert kinds(flags(df, params)) == ["tyre smoke"]
+    logged = SyntheticRun("log", df, (0.0, 4.0))  # a run object with its frame: the same
+    assert kinds(flags(logged, params)) == ["tyre smoke"]
 
 
 def test_bog_fires_below_the_floor_after_launch_only(params):
