@@ -20,7 +20,7 @@ trial runs its setup on the study's draws of the fitted car and the day, and on 
 estimate: samples + 1 runs), on one process and on two, beside the point study's rate on the
 same space (one run a trial).
 
-Usage: PYTHONPATH=. .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality|robust]
+Usage: .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality|robust]
        [--trials 1000] [--sampler tpe|random] [--quality-trials 200] [--seeds 5]
        [--robust-trials 24]
 """
@@ -38,15 +38,19 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import optuna
-
-from model import simulate
-from tuner.search import Options, objective, prepare, run, runner
-from tuner.search.objective import Objective, aggregate, feasible
-from tuner.search.report import ranked
-from tuner.search.runner import open_study
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's code, not whichever is installed
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (str(ROOT),
+                                                         os.environ.get("PYTHONPATH"))))
+
+import optuna  # noqa: E402
+
+from model import simulate  # noqa: E402
+from tuner.search import Options, objective, prepare, run, runner  # noqa: E402
+from tuner.search.objective import Objective, aggregate, feasible  # noqa: E402
+from tuner.search.report import ranked  # noqa: E402
+from tuner.search.runner import open_study  # noqa: E402
+
 DEMO = ROOT / "studies" / "demo.toml"
 STUDY = """
 [study]
