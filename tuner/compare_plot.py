@@ -136,7 +136,8 @@ def _increment_lines(axes, named, ref: Trace, axis: str) -> None:
         for a in axes:
             a.axvline(x, color="0.55", ls="--", lw=0.7)
         last = ft == max(m for m in INCREMENTS_FT if m <= ref.finish_ft + 1e-9)
-        named.annotate(f" {ft} ft " if last else f" {ft} ft", (x, 0.97),
+        # the last label left of its line and a line lower (clear of the one before)
+        named.annotate(f" {ft} ft " if last else f" {ft} ft", (x, 0.88 if last else 0.97),
                        xycoords=("data", "axes fraction"), fontsize=7, color="0.35",
                        ha="right" if last else "left", va="top")
 
