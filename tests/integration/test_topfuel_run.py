@@ -362,18 +362,23 @@ def test_more_preload_less_clamp(run, base):
 
 
 def test_a_run_without_the_energy_terms_is_the_same_run():
-    """``energy=False`` (sweeps) leaves the quadratures out: the same trajectory to the last
-    bit and the same metrics, without the audit. Control: with them, the terms are there."""
+    """``energy=False`` (sweeps) leaves the quadratures out: the same trajectory (to the last
+    bit on this machine; to rounding where a compiler fuses the two libraries' operations
+    differently) and the same metrics, without the audit. Control: with them, the terms are
+    there."""
     ps = model.ParameterSet.load()
     full = model.simulate(ps, jit=True)
     bare = model.simulate(ps, jit=True, energy=False)
     assert "engine_work_J" in full.columns and "engine_work_J" not in bare.columns
     for name in bare.columns:
-        np.testing.assert_array_equal(bare.columns[name], full.columns[name], err_msg=name)
+        np.testing.assert_allclose(bare.columns[name], full.columns[name], rtol=1e-10,
+                                   atol=1e-10, err_msg=name)
     m_full, m_bare = full.metrics(), bare.metrics()
     assert "energy_residual" in m_full and "energy_residual" not in m_bare
-    assert {k: v for k, v in m_full.items() if k not in ("energy_residual", "wall_s")} == {
-        k: v for k, v in m_bare.items() if k != "wall_s"}
+    assert set(m_full) - set(m_bare) == {"energy_residual"}
+    for k, v in m_bare.items():
+        if k != "wall_s":
+            assert v == pytest.approx(m_full[k], rel=1e-9, abs=1e-9), k
 
 
 def test_metrics_of_a_run_shorter_than_the_launch_window():
