@@ -286,6 +286,10 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     return res
 
 
+BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
+#                   better fit; less is no evidence of one [ours]
+
+
 def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian: str,
                t0: float, log: Callable[[str], None] | None) -> FitResult:
     """The collocation's result, unless the converged shooting fit it was started after
@@ -300,10 +304,10 @@ def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian:
     if res.success and res.problem is not None:
         r = polish_mod.simulate(res.problem, sh.z, target)
         mine = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
-    if res.success and not mine < res.cost:
-        return res
+    if res.success and not mine < res.cost - BETTER_COST:
+        return res  # (as good a fit stays the collocation's result)
     if log:
-        theirs = f"cost {mine:.6g} against {res.cost:.6g}" if res.success else res.status
+        theirs = f"cost {mine:.7g} against {res.cost:.7g}" if res.success else res.status
         log(f"  the shooting fit fits better than the collocation's result ({theirs}): "
             f"it is kept")
     best = _from_shooting(prob, sh, target, with_covariance, hessian, t_build, t_shoot, R)

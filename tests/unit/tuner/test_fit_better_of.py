@@ -35,6 +35,11 @@ def test_a_better_collocation_result_is_kept(runner_up):
     assert fit_mod._better_of(res, runner_up, True, "gn-exact", 0.0, None) is res
 
 
+def test_as_good_a_fit_stays_the_collocations(runner_up):
+    res = _result(50.4)  # the shooting fit's cost is 50: less than a chi-square unit lower
+    assert fit_mod._better_of(res, runner_up, True, "gn-exact", 0.0, None) is res
+
+
 def test_a_worse_collocation_result_gives_way_to_the_shooting_fit(runner_up):
     res = _result(825.0)
     best = fit_mod._better_of(res, runner_up, True, "gn-exact", 0.0, None)
