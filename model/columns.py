@@ -4,7 +4,7 @@ that a run's numbers need no pandas (0.3 s of a 0.5 s ``tuner simulate`` is pand
 
 from __future__ import annotations
 
-from collections.abc import ItemsView, Iterator, KeysView, Mapping
+from collections.abc import Iterator, Mapping
 
 import numpy as np
 
@@ -33,21 +33,11 @@ class Columns:
     def __contains__(self, name: object) -> bool:
         return name in self._d
 
-    def keys(self) -> KeysView[str]:
-        return self._d.keys()
-
-    def items(self) -> ItemsView[str, np.ndarray]:
-        return self._d.items()
-
     def __iter__(self) -> Iterator[str]:
         return iter(self._d)
 
     def __len__(self) -> int:  # the number of samples, as len() of a DataFrame
         return len(next(iter(self._d.values()))) if self._d else 0
-
-    @property
-    def columns(self) -> list[str]:
-        return list(self._d)
 
     def rows(self, keep: np.ndarray) -> Columns:
         """The samples where ``keep`` (a boolean mask or an index array)."""

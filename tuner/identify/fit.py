@@ -6,6 +6,7 @@ import copy
 import os
 import time
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -286,11 +287,24 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     return res
 
 
+class _RunnerUp(NamedTuple):
+    """A converged shooting fit set aside off the noise floor (``_shooting_first``)."""
+
+    prob: problem.Problem
+    sh: object  # its shooting.Polish
+    target: np.ndarray  # the sharpness it was simulated at
+    R: np.ndarray  # its residual rows
+    why: str  # why it was set aside
+    launch_in: bool | None  # the launch in its window
+    t_build: float  # perf_counter at its problem's build and at its shooting's start
+    t_shoot: float
+
+
 BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
 #                   better fit; less is no evidence of one [ours]
 
 
-def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian: str,
+def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hessian: str,
                t0: float, log: Callable[[str], None] | None) -> FitResult:
     """The collocation's result, unless the converged shooting fit it was started after
     (``runner_up``, off the noise floor) fits better: compared on the collocation result's
@@ -299,10 +313,10 @@ def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian:
     which leans towards the collocation). On the SYNTHETIC
     ref01 with the fit report's recipe the collocation failed and its fallback ended at
     cost 826 without the launch, where the discarded shooting fit had cost 192 with it."""
-    prob, sh, target, R, why, launch_in, t_build, t_shoot = runner_up
+    sh = runner_up.sh
     mine = np.inf
     if res.success and res.problem is not None:
-        r = polish_mod.simulate(res.problem, sh.z, target)
+        r = polish_mod.simulate(res.problem, sh.z, runner_up.target)
         mine = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
     if res.success and not mine < res.cost - BETTER_COST:
         return res  # (as good a fit stays the collocation's result)
@@ -310,11 +324,13 @@ def _better_of(res: FitResult, runner_up: tuple, with_covariance: bool, hessian:
         theirs = f"cost {mine:.7g} against {res.cost:.7g}" if res.success else res.status
         log(f"  the shooting fit fits better than the collocation's result ({theirs}): "
             f"it is kept")
-    best = _from_shooting(prob, sh, target, with_covariance, hessian, t_build, t_shoot, R)
+    u = runner_up
+    best = _from_shooting(u.prob, sh, u.target, with_covariance, hessian, u.t_build,
+                          u.t_shoot, u.R)
     best.method = "single shooting over growing windows (the collocation ended worse)"
-    best.warnings.insert(0, f"the fit ends off the noise floor: {why}; the model misses "
+    best.warnings.insert(0, f"the fit ends off the noise floor: {u.why}; the model misses "
                             f"something this log shows (see the misfit per channel)")
-    best.launch_fitted = launch_in
+    best.launch_fitted = u.launch_in
     return best
 
 
@@ -379,7 +395,7 @@ def _from_shooting(prob, sh, target, with_covariance: bool, hessian: str, t0: fl
 
 def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per_s, degree,
                     hessian, max_rate_hz, max_iter, prior_scale, with_covariance, smooth_sd,
-                    log, **_) -> tuple[FitResult | None, tuple | None]:
+                    log, **_) -> tuple[FitResult | None, _RunnerUp | None]:
     """Single shooting over the growing windows of the collocation (the launch left out
     until the whole run), kept only when it ends at the noise floor the log itself shows
     (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
@@ -416,7 +432,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     if why:
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
-        return None, (prob, sh, target, r[0], why, launch_in, t0, t1)
+        return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1)
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     res.method = (f"single shooting over growing windows (every channel within "
                   f"{worst:.2f}x the noise the log shows)")

@@ -284,13 +284,16 @@ def run_data(run, ps: model.ParameterSet, window: tuple[float, float] | None = N
     chans = [c for c in (channels or list(sig)) if c in df.columns and c in sig]
     keep = (t_all >= lo - 1e-9) & (t_all <= hi + 1e-9)
     cols = {c: np.where(keep, df[c].to_numpy(float), np.nan) for c in chans}
-    if max_rate_hz:  # each channel thinned on its own: its first sample in each bin of
-        bin_s = 1.0 / max_rate_hz  # 1 / max_rate_hz s from t = 0 (at most that rate, whatever
-        for c, col in cols.items():  # the channel's rate, phase or clock drift; channels
-            idx = np.flatnonzero(np.isfinite(col))  # on one clock share their stamps). A
-            b = np.floor(t_all[idx] / bin_s + 1e-6)  # stride over the union's rows missed
-            idx = idx[np.r_[True, b[1:] != b[:-1]]] if idx.size else idx  # a slower channel
-            thin = np.full_like(col, np.nan)  # whenever the window began on a row without it
+    # each channel thinned on its own: its first sample in each 1 / max_rate_hz s bin from
+    # t = 0, so at most that rate whatever the channel's rate, phase or clock drift, and
+    # channels on one clock share their stamps (a stride over the union's rows missed a
+    # slower channel whenever the window began on a row without it)
+    if max_rate_hz:
+        for c, col in cols.items():
+            idx = np.flatnonzero(np.isfinite(col))
+            b = np.floor(t_all[idx] * max_rate_hz + 1e-6)
+            idx = idx[np.r_[True, b[1:] != b[:-1]]] if idx.size else idx
+            thin = np.full_like(col, np.nan)
             thin[idx] = col[idx]
             cols[c] = thin
     chans = [c for c in chans if np.isfinite(cols[c]).sum() >= 3]

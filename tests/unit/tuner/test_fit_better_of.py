@@ -26,8 +26,8 @@ def runner_up(monkeypatch):
     monkeypatch.setattr(fit_mod, "_from_shooting",
                         lambda *a: types.SimpleNamespace(warnings=[], method="", cost=60.0,
                                                          launch_fitted=None))
-    return (object(), sh, np.zeros(3), np.zeros(4), "accel_m_s2 at 2.2x the noise", True, 0.0,
-            0.0)
+    return fit_mod._RunnerUp(object(), sh, np.zeros(3), np.zeros(4),
+                             "accel_m_s2 at 2.2x the noise", True, 0.0, 0.0)
 
 
 def test_a_better_collocation_result_is_kept(runner_up):
