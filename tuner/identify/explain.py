@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from ..units import Units, display_delta
-from .result import FitResult
+from .result import MISFIT_SIGMA, FitResult
 
 # the prefixes of FitResult.warnings (tuner/identify/result.py) that list parameters
 SINGULAR = "the data cannot separate (near-singular directions): "
@@ -17,7 +17,7 @@ CORR_LIMIT = 0.95
 
 def misfit_table(res: FitResult, units: Units = "race") -> pd.DataFrame:
     """One row per run and channel: RMS of the residual (display units), the noise sigma
-    and their ratio (1 is the noise floor; above 1.5 the model misses something)."""
+    and their ratio (1 is the noise floor; above ``MISFIT_SIGMA`` the model misses something)."""
     rows = []
     for r in res.runs:
         for c, v in r.rms.items():
@@ -25,7 +25,7 @@ def misfit_table(res: FitResult, units: Units = "race") -> pd.DataFrame:
             sigma, _ = display_delta(c, r.sigma[c], units)
             ratio = v / r.sigma[c] if r.sigma[c] > 0 else float("nan")
             verdict = ("at the noise floor" if ratio <= 1.2 else
-                       "close" if ratio <= 1.5 else "misfit: the model misses something")
+                       "close" if ratio <= MISFIT_SIGMA else "misfit: the model misses something")
             rows.append({"run": r.name, "channel": c, "unit": unit, "rms": float(rms),
                          "sigma": float(sigma), "rms_over_sigma": float(ratio),
                          "verdict": verdict})

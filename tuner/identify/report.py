@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 from tuner.output import atomic_write, save_figure, write_json, write_table  # noqa: E402
 from tuner.units import Units, air_summary, display_delta  # noqa: E402
 
-from .result import FitResult, RunFit  # noqa: E402
+from .result import MISFIT_SIGMA, FitResult, RunFit  # noqa: E402
 
 RPM = 30.0 / math.pi
 MPH = 1.0 / 0.44704
@@ -111,8 +111,9 @@ def summary_text(res: FitResult, units: Units = "race") -> str:
         out.append(f"  {r.name:>12s} air {air_summary(r.params.track['air'], units)}")
         for c, v in r.rms.items():
             shown, unit = display_delta(c, v, units)
+            ratio = v / r.sigma[c]
             out.append(f"  {r.name:>12s} {c:<24s} RMS {shown:10.4g} {unit:<5s} = "
-                       f"{v / r.sigma[c]:5.2f} sigma")
+                       f"{ratio:5.2f} sigma" + ("  misfit" if ratio > MISFIT_SIGMA else ""))
     out += [f"warning: {w}" for w in res.warnings]
     return "\n".join(out)
 

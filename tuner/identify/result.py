@@ -22,6 +22,7 @@ from .solve import Solution
 from .transcription import outputs_at
 
 DEPARTS_STATUS = "Simulation_Departs"  # converged, but the simulated fitted car departs
+MISFIT_SIGMA = 1.5  # a channel RMS above this many sigmas: "misfit" (issue 15, point 3)
 _DOC_UNITS = {"_kg": ("_g", 1e3), "_m": ("_mm", 1e3), "_rad_s": ("_rpm", 30.0 / math.pi)}
 
 
@@ -222,6 +223,22 @@ def _fine_outputs(rn, w: np.ndarray, p: np.ndarray, rate_hz: float = 200.0) -> p
     return df
 
 
+def misfit_warnings(runs: list) -> list[str]:
+    """One warning per run and channel whose residual RMS is above ``MISFIT_SIGMA`` times its
+    noise sigma (issue 15: the model misses something there, and the values fitted to that
+    channel, with their intervals, are to be read with care)."""
+    out = []
+    for r in runs:
+        bad = [(c, v / r.sigma[c]) for c, v in r.rms.items()
+               if r.sigma.get(c, 0) > 0 and v / r.sigma[c] > MISFIT_SIGMA]
+        if bad:
+            out.append(f"misfit on {r.name}: " + ", ".join(
+                f"{c} at {x:.2f}x its sigma" for c, x in bad)
+                + f" (above {MISFIT_SIGMA:g}x the model misses something the log shows: read "
+                  f"the values that channel sets, and their intervals, with care)")
+    return out
+
+
 def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: float,
                 hessian: str) -> FitResult:
     z = sol.w[: prob.n_z]
@@ -265,7 +282,7 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
             rms[c] = float(np.sqrt(np.nanmean(res**2)))
         runs.append(RunFit(d.name, ps_fit, p, _fine_outputs(rn, sol.w, p), at, meas, rms,
                            dict(zip(d.channels, map(float, d.sigma), strict=True))))
-    warnings = []
+    warnings = misfit_warnings(runs)
     corr = cov.corr if cov is not None else np.full((prob.n_z, prob.n_z), np.nan)
     if cov is not None:
         names = [f.name for f in prob.free]
