@@ -44,6 +44,7 @@ from tuner.identify import problem as pb  # noqa: E402
 from tuner.identify import shooting  # noqa: E402
 from tuner.identify.fit import fit  # noqa: E402
 from tuner.identify.synthetic import perturbed_truth, synthetic_run, true_values  # noqa: E402
+from tuner.memory import keep_freed_memory  # noqa: E402
 from tuner.runs import load_run  # noqa: E402
 
 GROUPS = "clutch_mu,aero,timers,finger_weights,engine_multiplier"  # the synthetic case
@@ -153,6 +154,7 @@ def main() -> None:
     ap.add_argument("--coverage", type=int, default=0, metavar="N")
     ap.add_argument("--hessians", action="store_true", help="also compare the IPOPT Hessians")
     a = ap.parse_args()
+    keep_freed_memory()  # as `tuner fit` and the batch workers do (tuner/memory.py)
     rows = []
     files = sorted(p for p in RUNS.iterdir() if p.suffix in (".csv", ".parquet")
                    and (a.joint or a.run == "all" or p.name.startswith(a.run)))

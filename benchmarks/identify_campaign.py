@@ -46,6 +46,7 @@ import model  # noqa: E402
 from tuner.identify import covariance as cov_mod  # noqa: E402
 from tuner.identify import polish, problem, shooting, timers_seen  # noqa: E402
 from tuner.identify.fit import fit, refine_multiplier, run_params  # noqa: E402
+from tuner.memory import keep_freed_memory  # noqa: E402
 from tuner.runs import load_run  # noqa: E402
 
 RECIPE = "clutch_mu,aero,timers,finger_weights,engine_multiplier,sensor_lag"
@@ -192,6 +193,7 @@ def main() -> int:
     ap.add_argument("--merge", type=Path, nargs="+", metavar="ROWS.json",
                     help="summarise the rows of several --out files (no fitting)")
     a = ap.parse_args()
+    keep_freed_memory()  # as `tuner fit` and the batch workers do (tuner/memory.py)
     if a.merge:
         rows = {"product": [], "peer": []}
         parts = [json.loads(f.read_text()) for f in a.merge]

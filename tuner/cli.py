@@ -33,6 +33,7 @@ from model.errors import ModelInputError, SimulationError  # noqa: E402
 
 from . import interrupt  # noqa: E402
 from .errors import UserError  # noqa: E402
+from .memory import keep_freed_memory  # noqa: E402
 from .units import add_units_option  # noqa: E402
 
 COMMANDS = ("simulate", "demo", "inspect", "fit", "batch", "sweep", "compare", "modes", "judder",
@@ -90,6 +91,7 @@ def _main(argv: list[str] | None) -> int:
         return 2
     try:
         try:
+            keep_freed_memory()  # a fit faults its pages in again at every reuse (memory.py)
             interrupt.check()  # pressed while the command loaded
             return int(args.func(args) or 0)
         except Exception as exc:

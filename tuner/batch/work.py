@@ -92,6 +92,9 @@ def predict(car_ps, run, opts: dict) -> dict:
 
 def run_task(task: dict, free: list[str], opts: dict) -> dict:
     """Fit one task; never raises for a fit that fails (status "failed" and the reason)."""
+    from ..memory import keep_freed_memory
+
+    keep_freed_memory()  # in the worker process (tuner/memory.py)
     t0 = time.perf_counter()
     out = {"id": task["id"], "mode": task["mode"], "status": "failed", "reason": "",
            "worker": f"{socket.gethostname()}:{os.getpid()}", "files": {}, "row": {},
