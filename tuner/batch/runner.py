@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .. import interrupt
 from ..errors import UserError
+from ..memory import WORKER_ENV
 from .job import Job
 from .store import TABLE, Store
 from .work import run_task
@@ -57,6 +58,7 @@ def _cost_hint(task) -> float:
 
 @contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None):
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -77,11 +79,15 @@ def _client(workers: int | None, scheduler: str | None):
     n = workers or os.cpu_count() or 1
     # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      # ":0", a free port: None still binds :8787 and warns when another
-                      # cluster has it (dask/distributed#8136, #7207)
-                      dashboard_address=":0", silence_logs=logging.ERROR,
-                      env=env) as cluster, \
+    # and malloc keeps what a fit frees (tuner/memory.py): set before each worker starts
+    # (the nanny's pre-spawn-environ; the default would trim at 64 KiB)
+    pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         # ":0", a free port: None still binds :8787 and warns when another
+                         # cluster has it (dask/distributed#8136, #7207)
+                         dashboard_address=":0", silence_logs=logging.ERROR,
+                         env=env) as cluster, \
             Client(cluster) as client:
         yield client
 

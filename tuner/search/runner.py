@@ -26,6 +26,7 @@ from optuna.trial import TrialState
 
 from .. import interrupt
 from ..errors import UserError
+from ..memory import keep_freed_memory
 from ..output import check_folder, check_writable
 from .conditions import baseline, objective_metric
 from .distinct import DistinctSampler
@@ -307,6 +308,7 @@ def run_worker(ctx: Context, worker: int, n_trials: int, progress: Progress | No
 
 def _child(study_path: str, options: Options, worker: int, n_trials: int) -> None:
     interrupt.install()  # a spawned child; a forked one has it already
+    keep_freed_memory()  # likewise (tuner/memory.py)
     # a process group of its own: the parent passes a Ctrl-C on, and a SIGKILL to the group
     # takes the compiler this worker may be running too (``_stopped``)
     with contextlib.suppress(OSError):
