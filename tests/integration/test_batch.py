@@ -192,9 +192,11 @@ def _wait_for(pred, timeout_s: float, what: str):
 @pytest.fixture
 def cluster(tmp_path):
     """``dask scheduler`` and two single-threaded ``dask worker`` processes (no nanny, so a
-    killed worker stays dead), all on loopback; stopped after the test."""
+    killed worker stays dead), all on loopback; stopped after the test. The first has
+    MALLOC_ARENA_MAX=1 (README), the second not."""
     sched_file = tmp_path / "scheduler.json"
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}  # (an embedded
+    env.update(OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))  # cluster's nanny sets it here)
     procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
                                "--port", "0", "--no-dashboard", "--scheduler-file",
                                str(sched_file)], cwd=ROOT, env=env,
@@ -205,10 +207,11 @@ def cluster(tmp_path):
         time.sleep(0.2)
         addr = json.loads(sched_file.read_text())["address"]
         assert addr.startswith("tcp://127.0.0.1:")
-        for _ in range(2):
+        for arenas in ("1", None):  # as the README starts them, and one without (a note)
             procs.append(subprocess.Popen(
                 [str(BIN / "dask"), "worker", addr, "--nthreads", "1", "--no-nanny",
-                 "--host", "127.0.0.1", "--no-dashboard"], cwd=ROOT, env=env,
+                 "--host", "127.0.0.1", "--no-dashboard"], cwd=ROOT,
+                env={**env, "MALLOC_ARENA_MAX": arenas} if arenas else env,
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         yield addr, procs[1:]
     finally:
@@ -242,6 +245,7 @@ def test_a_worker_killed_mid_job_loses_nothing(cluster, tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, stderr
+    assert "note: 1 of 2 workers run without MALLOC_ARENA_MAX=1" in stderr, stderr
     s = json.loads(stdout)
     assert (s["n_fits"], s["n_ok"], s["n_failed"]) == (4, 4, 0)
     t = pd.read_parquet(out / "results.parquet")
@@ -266,3 +270,25 @@ def test_bundled_batch_jobs_load():
         assert job.tasks() and all(p.is_file() for p in job.runs)
     job = load_job(ROOT / "studies" / "reference_weekend.batch.toml")
     assert job.mode == "each" and len(job.tasks()) == 6
+
+
+def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
+    """A Dask worker fits in a thread (its own malloc arena, out of mallopt's reach) and its
+    nanny starts it with MALLOC_TRIM_THRESHOLD_=65536: the embedded cluster's workers get
+    tuner/memory.py's WORKER_ENV before they start instead. The control: Dask's default."""
+    import dask
+    import distributed  # noqa: F401  (its configuration, the nanny's defaults)
+
+    from tuner.batch.runner import _client
+    from tuner.memory import WORKER_ENV
+
+    def env():
+        import os
+
+        return {k: os.environ.get(k) for k in WORKER_ENV}
+
+    assert dask.config.get("distributed.nanny.pre-spawn-environ")[
+        "MALLOC_TRIM_THRESHOLD_"] == 65536  # what a worker would start with
+    with _client(1, None) as client:
+        (seen,) = client.run(env).values()
+    assert seen == WORKER_ENV

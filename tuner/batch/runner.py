@@ -104,6 +104,23 @@ def _check_versions(client) -> int:
     return len(theirs)
 
 
+def _worker_arenas() -> str | None:
+    """This worker's MALLOC_ARENA_MAX (None where malloc is not glibc's: nothing to say)."""
+    return os.environ.get("MALLOC_ARENA_MAX", "") if sys.platform.startswith("linux") else None
+
+
+def _arena_note(client) -> str | None:
+    """A line for workers started without ``MALLOC_ARENA_MAX=1`` (tuner/memory.py): their
+    fits run in a thread whose malloc arena hands freed memory back, and fault it in again."""
+    seen = client.run(_worker_arenas)
+    bad = [a for a, v in seen.items() if v is not None and v != WORKER_ENV["MALLOC_ARENA_MAX"]]
+    if not bad:
+        return None
+    return (f"note: {len(bad)} of {len(seen)} workers run without MALLOC_ARENA_MAX=1 (e.g. "
+            f"{bad[0]}): their fits fault their memory in again, about 15 % slower; start "
+            f"them as `MALLOC_ARENA_MAX=1 dask worker ...`")
+
+
 def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None,
               scheduler: str | None = None, fresh: bool = False, retry_failed: bool = False,
               log: Callable[[str], None] | None = None) -> BatchSummary:
@@ -166,6 +183,8 @@ def _fit_all(job: Job, todo: list, store: Store, workers: int | None, scheduler:
                 n_workers = _check_versions(client)
                 if not scheduler:
                     pids = list(client.run(_own_group).values())
+                elif note := _arena_note(client):
+                    say(note)
                 say(f"batch {job.name}: {len(todo)} fits ({job.mode}) on {n_workers} worker"
                     f"{'s' if n_workers != 1 else ''}")
                 for t in sorted(todo, key=_cost_hint, reverse=True):
