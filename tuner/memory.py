@@ -19,13 +19,12 @@ no mmap, the same trim threshold).
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import sys
 
 M_TRIM_THRESHOLD = -1  # glibc <malloc.h>
 M_MMAP_MAX = -4
 TRIM_BYTES = 1 << 30
-# glibc reads these at process start (the environment names of the same three settings)
+# glibc reads these at process start: one arena for all threads, no mmap, the trim threshold
 WORKER_ENV = {"MALLOC_ARENA_MAX": "1", "MALLOC_MMAP_MAX_": "0",
               "MALLOC_TRIM_THRESHOLD_": str(TRIM_BYTES)}
 _DONE: list[bool] = []
@@ -40,8 +39,8 @@ def keep_freed_memory(trim_bytes: int = TRIM_BYTES) -> bool:
     ok = False
     if sys.platform.startswith("linux"):
         try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-            mallopt = libc.mallopt  # glibc only (musl has none)
+            mallopt = ctypes.CDLL(None).mallopt  # the process's own C library (glibc's, or
+            # musl's, whose mallopt does nothing and says so)
             ok = bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, trim_bytes))
         except (OSError, AttributeError):
             ok = False
