@@ -29,12 +29,20 @@ process per core), the product in one process, and the peer (one process).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
+# one BLAS thread, set before numpy and CasADi load theirs, as `tuner fit` and every batch
+# worker have it (tuner/cli.py): multithreaded BLAS rounds differently, and a fit near a
+# basin boundary can then end elsewhere (camp11 diverges at cost 126227 with two threads,
+# and converges at 377.5 with one)
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

@@ -29,12 +29,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# one BLAS thread, set before numpy and CasADi load theirs, as `tuner fit` and every batch
+# worker have it (tuner/cli.py): multithreaded BLAS rounds differently, and a fit near a
+# basin boundary can then end elsewhere (camp11 diverges at cost 126227 with two threads,
+# and converges at 377.5 with one)
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "datasets"))
@@ -99,10 +107,10 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr, hit_found_s: fl
             "rms_over_noise": {c: v / INJECTED[c] for c, v in rms.items() if c in INJECTED}}
 
 
-def product(cr, recipe: str = RECIPE):
+def product(cr, recipe: str = RECIPE, log=None):
     run = load_run(cr.path)
     t0 = time.perf_counter()
-    res = fit([run], recipe, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=None)
+    res = fit([run], recipe, multiplier_step_s=MULT_STEP_S, skip_start_s=SKIP_S, log=log)
     wall = time.perf_counter() - t0
     out = {"success": bool(res.success), "cost": float(res.cost), "wall_s": wall,
            "method": res.method, "launch_left_out": res.launch_fitted is False}
@@ -187,6 +195,7 @@ def main() -> int:
                     help=f"free groups of both methods (default {RECIPE}; add hit to fit "
                          f"each run's hit offset)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--log", action="store_true", help="print the product's fit log")
     ap.add_argument("--part", default="0/1", metavar="K/N",
                     help="fit only the runs whose index modulo N is K (one process per core)")
     ap.add_argument("--out", type=Path, help="write the rows as JSON to this file")
@@ -216,7 +225,8 @@ def main() -> int:
         for cr in runs[k_part::n_part]:
             methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
             for label, fn in methods:
-                r = fn(cr, a.recipe)
+                r = (fn(cr, a.recipe, log=print if a.log else None) if fn is product
+                     else fn(cr, a.recipe))
                 r["run"] = cr.name
                 rows[label].append(r)
                 ok = "yes" if r["success"] else "NO"
