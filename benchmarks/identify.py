@@ -35,9 +35,9 @@ import time
 from pathlib import Path
 
 # one BLAS thread, set before numpy and CasADi load theirs, as `tuner fit` and every batch
-# worker have it (tuner/cli.py): multithreaded BLAS rounds differently, and a fit near a
-# basin boundary can then end elsewhere (camp11 diverges at cost 126227 with two threads,
-# and converges at 377.5 with one)
+# worker have it (tuner/cli.py), unless the environment says otherwise: multithreaded BLAS
+# rounds differently, and a fit near a basin boundary can then end elsewhere (campaign run
+# camp11, benchmarks/identify_campaign.py)
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 

@@ -28,6 +28,7 @@ where both reach the same cost (within 1 %).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -36,9 +37,9 @@ import time
 from pathlib import Path
 
 # one BLAS thread, set before numpy and CasADi load theirs, as `tuner fit` and every batch
-# worker have it (tuner/cli.py): multithreaded BLAS rounds differently, and a fit near a
-# basin boundary can then end elsewhere (camp11 diverges at cost 126227 with two threads,
-# and converges at 377.5 with one)
+# worker have it (tuner/cli.py), unless the environment says otherwise: multithreaded BLAS
+# rounds differently, and a fit near a basin boundary can then end elsewhere (camp11
+# diverges at cost 126227 with two threads, and converges at 377.5 with one)
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
@@ -223,10 +224,10 @@ def main() -> int:
         print(f"{'run':7s} {'what':22s} | {'method':8s} {'ok':3s} {'cost':>8s} {'s':>6s} "
               f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} floor  timer groups")
         for cr in runs[k_part::n_part]:
-            methods = [("product", product)] + ([] if a.no_peer else [("peer", peer)])
+            methods = [("product", functools.partial(product, log=print if a.log else None))]
+            methods += [] if a.no_peer else [("peer", peer)]
             for label, fn in methods:
-                r = (fn(cr, a.recipe, log=print if a.log else None) if fn is product
-                     else fn(cr, a.recipe))
+                r = fn(cr, a.recipe)
                 r["run"] = cr.name
                 rows[label].append(r)
                 ok = "yes" if r["success"] else "NO"

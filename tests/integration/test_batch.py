@@ -195,8 +195,8 @@ def cluster(tmp_path):
     killed worker stays dead), all on loopback; stopped after the test. The first has
     MALLOC_ARENA_MAX=1 (README), the second not."""
     sched_file = tmp_path / "scheduler.json"
-    env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}  # (an embedded
-    env.update(OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))  # cluster's nanny sets it here)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env.update(OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
     procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
                                "--port", "0", "--no-dashboard", "--scheduler-file",
                                str(sched_file)], cwd=ROOT, env=env,
@@ -213,6 +213,10 @@ def cluster(tmp_path):
                  "--host", "127.0.0.1", "--no-dashboard"], cwd=ROOT,
                 env={**env, "MALLOC_ARENA_MAX": arenas} if arenas else env,
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(addr, timeout="30s") as c:  # both there before the batch looks at them
+            c.wait_for_workers(2, timeout=120)
         yield addr, procs[1:]
     finally:
         for p in reversed(procs):
@@ -273,22 +277,27 @@ def test_bundled_batch_jobs_load():
 
 
 def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
-    """A Dask worker fits in a thread (its own malloc arena, out of mallopt's reach) and its
-    nanny starts it with MALLOC_TRIM_THRESHOLD_=65536: the embedded cluster's workers get
-    tuner/memory.py's WORKER_ENV before they start instead. The control: Dask's default."""
+    """A Dask worker fits in a thread (its own malloc arena) and its nanny starts it with
+    MALLOC_TRIM_THRESHOLD_=65536: the embedded cluster's workers start with tuner/memory.py's
+    WORKER_ENV instead, in the environment glibc reads at exec (/proc/self/environ, not what
+    Python set later), and this process's environment is as it was after (a nanny writes
+    its pre-spawn environment here). The control: Dask's default."""
     import dask
     import distributed  # noqa: F401  (its configuration, the nanny's defaults)
 
     from tuner.batch.runner import _client
     from tuner.memory import WORKER_ENV
 
-    def env():
-        import os
-
-        return {k: os.environ.get(k) for k in WORKER_ENV}
+    def at_exec():
+        raw = open("/proc/self/environ", "rb").read().split(b"\0")
+        env = dict(kv.decode().split("=", 1) for kv in raw if b"=" in kv)
+        return {k: env.get(k) for k in WORKER_ENV}
 
     assert dask.config.get("distributed.nanny.pre-spawn-environ")[
         "MALLOC_TRIM_THRESHOLD_"] == 65536  # what a worker would start with
+    keys = [*WORKER_ENV, "PYTHONHASHSEED"]
+    before = {k: os.environ.get(k) for k in keys}
     with _client(1, None) as client:
-        (seen,) = client.run(env).values()
+        (seen,) = client.run(at_exec).values()
     assert seen == WORKER_ENV
+    assert {k: os.environ.get(k) for k in keys} == before

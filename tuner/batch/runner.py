@@ -57,6 +57,23 @@ def _cost_hint(task) -> float:
 
 
 @contextlib.contextmanager
+def _environ(values: dict[str, str], restore: list[str]):
+    """This process's environment with ``values`` set for the block (Dask lets a variable
+    already set win over its pre-spawn-environ), and ``restore`` as before after it (a nanny
+    writes its pre-spawn environment into this process before it starts a worker)."""
+    saved = {k: os.environ.get(k) for k in {*values, *restore}}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None):
     import dask
     from distributed import Client, LocalCluster
@@ -83,6 +100,7 @@ def _client(workers: int | None, scheduler: str | None):
     # (the nanny's pre-spawn-environ; the default would trim at 64 KiB)
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), \
+            _environ(WORKER_ENV, [*pre, "PYTHONHASHSEED"]), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          # ":0", a free port: None still binds :8787 and warns when another
                          # cluster has it (dask/distributed#8136, #7207)
@@ -106,7 +124,9 @@ def _check_versions(client) -> int:
 
 def _worker_arenas() -> str | None:
     """This worker's MALLOC_ARENA_MAX (None where malloc is not glibc's: nothing to say)."""
-    return os.environ.get("MALLOC_ARENA_MAX", "") if sys.platform.startswith("linux") else None
+    from ..memory import is_glibc
+
+    return os.environ.get("MALLOC_ARENA_MAX", "") if is_glibc() else None
 
 
 def _arena_note(client) -> str | None:
@@ -117,8 +137,8 @@ def _arena_note(client) -> str | None:
     if not bad:
         return None
     return (f"note: {len(bad)} of {len(seen)} workers run without MALLOC_ARENA_MAX=1 (e.g. "
-            f"{bad[0]}): their fits fault their memory in again, about 15 % slower; start "
-            f"them as `MALLOC_ARENA_MAX=1 dask worker ...`")
+            f"{bad[0]}): their fits fault their memory in again and run slower (README, "
+            f"Batch identification); start them as `MALLOC_ARENA_MAX=1 dask worker ...`")
 
 
 def run_batch(job: Job, output: str | os.PathLike, *, workers: int | None = None,

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..memory import keep_freed_memory
+
 FT_M = 0.3048
 MARKS_FT = (60, 330, 660, 1000, 1320)
 
@@ -92,8 +94,6 @@ def predict(car_ps, run, opts: dict) -> dict:
 
 def run_task(task: dict, free: list[str], opts: dict) -> dict:
     """Fit one task; never raises for a fit that fails (status "failed" and the reason)."""
-    from ..memory import keep_freed_memory
-
     keep_freed_memory()  # in the worker process (tuner/memory.py)
     t0 = time.perf_counter()
     out = {"id": task["id"], "mode": task["mode"], "status": "failed", "reason": "",

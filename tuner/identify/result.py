@@ -235,7 +235,8 @@ def misfit_warnings(runs: list) -> list[str]:
             out.append(f"misfit on {r.name}: " + ", ".join(
                 f"{c} at {x:.2f}x its sigma" for c, x in bad)
                 + f" (above {MISFIT_SIGMA:g}x the model misses something the log shows: read "
-                  f"the values that channel sets, and their intervals, with care)")
+                  f"the values {'that channel sets' if len(bad) == 1 else 'those channels set'}"
+                  f", and their intervals, with care)")
     return out
 
 
