@@ -299,5 +299,9 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
     before = {k: os.environ.get(k) for k in keys}
     with _client(1, None) as client:
         (seen,) = client.run(at_exec).values()
+        (profiling,) = client.run(lambda: dask.config.get(
+            "distributed.worker.profile.enabled")).values()
     assert seen == WORKER_ENV
+    assert profiling is False
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # Dask's default
     assert {k: os.environ.get(k) for k in keys} == before

@@ -99,7 +99,10 @@ def _client(workers: int | None, scheduler: str | None):
     # and malloc keeps what a fit frees (tuner/memory.py): set before each worker starts
     # (the nanny's pre-spawn-environ; the default would trim at 64 KiB)
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), \
+    # no statistical profiler in the workers (it samples the fit's stack every 10 ms for a
+    # dashboard nobody is shown: the six bundled fits 235.3 s with it, 227.7 s without)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
+                          "distributed.worker.profile.enabled": False}), \
             _environ(WORKER_ENV, [*pre, "PYTHONHASHSEED"]), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          # ":0", a free port: None still binds :8787 and warns when another
