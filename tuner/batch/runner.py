@@ -100,7 +100,8 @@ def _client(workers: int | None, scheduler: str | None):
     # (the nanny's pre-spawn-environ; the default would trim at 64 KiB)
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
     # no statistical profiler in the workers (it samples the fit's stack every 10 ms for a
-    # dashboard nobody is shown: the six bundled fits 235.3 s with it, 227.7 s without)
+    # dashboard nobody is shown; the six bundled fits 235.3 s with it, 227.7 s without, back
+    # to back: about the spread of two runs of the same code)
     with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
                           "distributed.worker.profile.enabled": False}), \
             _environ(WORKER_ENV, [*pre, "PYTHONHASHSEED"]), \
