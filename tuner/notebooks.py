@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from unittest import mock
 
 from .errors import UserError
 from .output import atomic_write, check_folder
@@ -77,22 +78,15 @@ def render(notebook: Path, out: Path, log=print) -> Path:
     if name == "batch_report":
         env["TUNER_BATCH_RESULTS"] = str(batch_results(files, log))
     before = _listing(notebook.parent)
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # the kernel inherits this process's environment
-    try:
-        nb = nbformat.read(notebook, as_version=4)
-        NotebookClient(nb, timeout=TIMEOUT_S, kernel_name=KERNEL,
-                       resources={"metadata": {"path": str(notebook.parent)}}).execute()
+    try:  # the kernel inherits this process's environment, as it was again after
+        with mock.patch.dict(os.environ, env):
+            nb = nbformat.read(notebook, as_version=4)
+            NotebookClient(nb, timeout=TIMEOUT_S, kernel_name=KERNEL,
+                           resources={"metadata": {"path": str(notebook.parent)}}).execute()
     except Exception as exc:  # nbclient's CellExecutionError carries the cell's traceback
         text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip()  # no terminal colours
         first = (text.splitlines() or [type(exc).__name__])[-1]
         raise UserError(f"{notebook}: a cell failed: {first[:300]}") from None
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     stray = sorted(str(p.relative_to(notebook.parent))
                    for p in _listing(notebook.parent) - before)
     if stray:

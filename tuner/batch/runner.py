@@ -14,10 +14,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from unittest import mock
 
 from .. import interrupt
 from ..errors import UserError
-from ..memory import WORKER_ENV
+from ..memory import WORKER_ENV, is_glibc
 from .job import Job
 from .store import TABLE, Store
 from .work import run_task
@@ -57,23 +58,6 @@ def _cost_hint(task) -> float:
 
 
 @contextlib.contextmanager
-def _environ(values: dict[str, str], restore: list[str]):
-    """This process's environment with ``values`` set for the block (Dask lets a variable
-    already set win over its pre-spawn-environ), and ``restore`` as before after it (a nanny
-    writes its pre-spawn environment into this process before it starts a worker)."""
-    saved = {k: os.environ.get(k) for k in {*values, *restore}}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-@contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None):
     import dask
     from distributed import Client, LocalCluster
@@ -97,14 +81,16 @@ def _client(workers: int | None, scheduler: str | None):
     # IPOPT and CasADi are not thread safe: one thread per worker process; their BLAS too
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     # and malloc keeps what a fit frees (tuner/memory.py): set before each worker starts
-    # (the nanny's pre-spawn-environ; the default would trim at 64 KiB)
+    # (the nanny's pre-spawn-environ; the default would trim at 64 KiB), and in this
+    # process's environment for the cluster's life (Dask lets a variable already set win;
+    # the nanny writes its pre-spawn variables here: patch.dict restores them all after)
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
     # no statistical profiler in the workers (it samples the fit's stack every 10 ms for a
     # dashboard nobody is shown; the six bundled fits 235.3 s with it, 227.7 s without, back
     # to back: about the spread of two runs of the same code)
     with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
                           "distributed.worker.profile.enabled": False}), \
-            _environ(WORKER_ENV, [*pre, "PYTHONHASHSEED"]), \
+            mock.patch.dict(os.environ, WORKER_ENV), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          # ":0", a free port: None still binds :8787 and warns when another
                          # cluster has it (dask/distributed#8136, #7207)
@@ -128,8 +114,6 @@ def _check_versions(client) -> int:
 
 def _worker_arenas() -> str | None:
     """This worker's MALLOC_ARENA_MAX (None where malloc is not glibc's: nothing to say)."""
-    from ..memory import is_glibc
-
     return os.environ.get("MALLOC_ARENA_MAX", "") if is_glibc() else None
 
 
