@@ -17,7 +17,7 @@ from tuner.errors import UserError
 from . import covariance as cov_mod
 from . import noise as noise_mod
 from . import polish as polish_mod
-from . import problem, run_pool, solve, start
+from . import problem, run_pool, solve, start, timer_flips
 from . import shooting as shooting_mod
 from .result import DEPARTS_STATUS, FitResult, make_result
 
@@ -416,6 +416,8 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log)
     sh.label = "single shooting over growing windows (sensitivity LM)"
+    if sh.converged:  # a timer ended next to a finger release: the other side tried
+        sh = timer_flips.across_releases(prob, sh, target, log)
     if log:
         log(sh.line())
     r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None

@@ -133,9 +133,11 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
 
 
 def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
-        rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None) -> Polish:
+        rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None, *,
+        stop_below: float | None = None, min_gain: float | None = None) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
-    weighted by ``mask`` (all of them by default)."""
+    weighted by ``mask`` (all of them by default). Stopped early (not converged) once the
+    cost is below ``stop_below``, or when an accepted step gains less than ``min_gain``."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -180,6 +182,7 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
                 trial = (trial[0] * m, *trial[1:])
             new = 0.5 * float(trial[0] @ trial[0]) if trial is not None else np.inf
             if new < cost and predicted > 0:
+                gain = cost - new
                 rho = (cost - new) / predicted
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 lam, nu = max(lam, 1e-9), 2.0
@@ -202,6 +205,12 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
             break
         if wall_s is not None and time.perf_counter() - t0 > wall_s:
             msg = f"stopped at the {wall_s:g} s cap"
+            break
+        if stop_below is not None and cost < stop_below:
+            msg = f"below {stop_below:.6g}"
+            break
+        if min_gain is not None and gain < min_gain:
+            msg = f"a step gained less than {min_gain:g}"
             break
     else:
         msg = f"stopped after {max_iter} Jacobians"
