@@ -12,10 +12,10 @@ beats the fit or a step gains less than ``HOLD_MIN_GAIN``), then all are freed; 
 cost is kept.
 
 SYNTHETIC campaign run camp05 (``benchmarks/identify_campaign.py``, seed 2026): the shooting
-ended at cost 397.59 (every channel within 1.22x the log's noise) with timer 6 9.6 ms before
-a release it truly fires 9.5 ms after; held across it, the rest of the car moved to 386.00,
-freed to 379.86 (the collocation's optimum), and the worst error of what the log shows of the
-timers went from 34.5 ms to 9.1 ms.
+ended at cost 397.59 (every channel within 1.22x the log's noise) with timer 6 9.7 ms before
+a release it truly fires 9.5 ms after; put across it (cost 877), the rest of the car followed
+to 389 in four steps, and freed the fit ended at 379.86 (the collocation's optimum): the
+worst error of what the log shows of the timers went from 34.5 ms to 9.1 ms.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from .shooting import _lm
 from .timers_seen import release_times_s
 from .transcription import outputs_at
 
-FLIP_WINDOW_S = 0.015  # a timer this close to a release may be on its wrong side: about the
-#                        width of the smooth release in time at launch speeds (ours)
+FLIP_WINDOW_S = 0.015  # a timer this close to a release may be on its wrong side (ours: the
+#                        three found on two SYNTHETIC campaigns sat 4.6-9.7 ms from theirs)
 FLIP_MIN_S = 0.005  # the mirror image at least this far across the release (ours)
-MAX_FLIPS = 3  # candidates tried per fit, the closest first (ours: about 5 s each)
+MAX_FLIPS = 3  # candidates tried per fit, the closest first (ours: a try costs 1.6-5 s)
 HOLD_MAX_ITER = 12  # Jacobians with the timer held across the release
 FREE_MAX_ITER = 30  # then all free
 HOLD_MIN_GAIN = 0.5  # a held step that gains less than one chi-square unit: it stays (ours)
