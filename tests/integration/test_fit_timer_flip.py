@@ -43,5 +43,7 @@ def test_a_timer_next_to_a_release_is_tried_across_it(camp05, monkeypatch):
     assert "across a finger release" in res.solution.polish.message
     monkeypatch.setattr(timer_flips, "MAX_FLIPS", 0)  # control: no such check
     res0, fitted0, _ = _fit(camp05)
-    assert fitted0[5] < release and abs(fitted0[4] - truth[4]) > 0.025
+    assert fitted0[5] < release and abs(fitted0[4] - truth[4]) > 0.025, (
+        "control: without the check this fit no longer ends on the wrong side of the release, "
+        "so this run no longer shows what the check is for", fitted0)
     assert res.cost < res0.cost - 10.0  # the basin across is better by 35 chi-square units

@@ -300,8 +300,7 @@ class _RunnerUp(NamedTuple):
     t_shoot: float
 
 
-BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
-#                   better fit; less is no evidence of one [ours]
+BETTER_COST = polish_mod.BETTER_COST  # (a better fit by one chi-square unit at least)
 
 
 def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hessian: str,

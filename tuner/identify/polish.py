@@ -38,6 +38,8 @@ REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
 # within 1 %: the bias of the discretisation).
+BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
+#                   better fit; less is no evidence of one [ours]
 DEPART_FACTOR = 1.5
 DEPART_MARGIN = 10.0
 
@@ -371,7 +373,7 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     return Jr
 
 
-def _timers_ok(prob: Problem, z: np.ndarray) -> bool:
+def timers_ok(prob: Problem, z: np.ndarray) -> bool:
     """The timer order constraints of the NLP (each timer at least TIMER_GAP_S after the
     previous one and after the hit)."""
     for r, rn in enumerate(prob.runs):
@@ -413,7 +415,7 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
         accepted = False
         for _ in range(5):  # damping x100 each time: near the onset of tyre smoke only
             zt = _decrease(z, g, H, lam, lo, hi)[0]  # a short step keeps the car hooked up
-            trial = simulate(prob, zt, sharp) if _timers_ok(prob, zt) else None
+            trial = simulate(prob, zt, sharp) if timers_ok(prob, zt) else None
             if trial is not None and 0.5 * float(trial[0] @ trial[0]) < cost:
                 z, (R, w, xs, trajs) = zt, trial
                 drop, cost = cost - 0.5 * float(R @ R), 0.5 * float(R @ R)

@@ -18,7 +18,7 @@ import numpy as np
 
 from tuner import interrupt
 
-from .polish import Polish, _decrease, _timers_ok, at_minimum, simulate, simulated_jacobian
+from .polish import Polish, _decrease, at_minimum, simulate, simulated_jacobian, timers_ok
 from .problem import Problem
 
 # the trust box: the largest move of one parameter in one step, in prior standard deviations;
@@ -67,14 +67,14 @@ def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 4
     if coarse_first:
         B = level_basis(prob)
         if B.shape[1] < prob.n_z:
-            c = _lm(prob, z, sharp, B, coarse_max_iter or max_iter, 1e-4, wall_s, log)
+            c = lm(prob, z, sharp, B, coarse_max_iter or max_iter, 1e-4, wall_s, log)
             if np.isfinite(c.cost):
                 z, iters = c.z, c.iterations
                 if log:
                     log(f"  shooting, tables as levels: cost {c.cost_start:.6g} -> "
                         f"{c.cost:.6g} in {c.iterations} steps")
     left = None if wall_s is None else max(1.0, wall_s - (time.perf_counter() - t0))
-    out = _lm(prob, z, sharp, np.eye(prob.n_z), max_iter, rel_tol, left, log)
+    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, rel_tol, left, log)
     out.iterations += iters
     out.wall_s = time.perf_counter() - t0
     return out
@@ -116,23 +116,23 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
         if k == 0:
             B = level_basis(prob)
             if B.shape[1] < prob.n_z:
-                c = _lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
+                c = lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
                 if np.isfinite(c.cost):
                     z, steps = c.z, steps + c.iterations
-        c = _lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m)
+        c = lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m)
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
         if log:
             log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
                 f"{c.cost:.6g} in "
                 f"{c.iterations} steps")
-    out = _lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
+    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
     out.iterations += steps
     out.wall_s = time.perf_counter() - t0
     return out
 
 
-def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
+def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
         rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None, *,
         stop_below: float | None = None, min_gain: float | None = None) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
@@ -155,6 +155,7 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
     sd = np.array([f.prior_sd for f in prob.free])
     cost = cost0 = 0.5 * float(R @ R)
     lam, nu, steps, converged, msg = 1e-3, 2.0, 0, False, ""
+    gain = np.inf  # of the last accepted step
     radius = START_RADIUS_SD
     Jy = None
     for it in range(max_iter):
@@ -177,7 +178,7 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
                 step, dz = step / big, dz / big
             predicted = float(-(g @ step) - 0.5 * step @ H @ step)
             zt = np.clip(z + dz, lo_z, hi_z)
-            trial = simulate(prob, zt, sharp) if _timers_ok(prob, zt) else None
+            trial = simulate(prob, zt, sharp) if timers_ok(prob, zt) else None
             if trial is not None:
                 trial = (trial[0] * m, *trial[1:])
             new = 0.5 * float(trial[0] @ trial[0]) if trial is not None else np.inf
@@ -214,8 +215,8 @@ def _lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_ite
             break
     else:
         msg = f"stopped after {max_iter} Jacobians"
-    # the full Jacobian at the final z (for the covariance): taken at the top of the last
-    # iteration when all of z was free
+    # the full Jacobian (for the covariance), taken at the top of the last iteration when all
+    # of z was free: at the final z when converged, one step behind it when stopped early
     J = Jy if full else None
     return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg,
                   label="single shooting (sensitivity LM)")

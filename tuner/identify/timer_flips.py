@@ -25,25 +25,27 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .polish import Polish, _timers_ok, simulate
+from .polish import BETTER_COST, Polish, simulate, timers_ok
 from .problem import TIMER_GAP_S, TIMER_SCALE_S, Problem
-from .shooting import _lm
+from .shooting import lm
 from .timers_seen import release_times_s
 from .transcription import outputs_at
 
 FLIP_WINDOW_S = 0.015  # a timer this close to a release may be on its wrong side (ours: the
 #                        three found on two SYNTHETIC campaigns sat 4.6-9.7 ms from theirs)
 FLIP_MIN_S = 0.005  # the mirror image at least this far across the release (ours)
-MAX_FLIPS = 3  # candidates tried per fit, the closest first (ours: a try costs 1.6-5 s)
+MAX_FLIPS = 3  # candidates tried per fit, the closest first (ours: a failed try costs 1.6-3 s,
+#               a kept one about 5 s)
 HOLD_MAX_ITER = 12  # Jacobians with the timer held across the release
 FREE_MAX_ITER = 30  # then all free
 HOLD_MIN_GAIN = 0.5  # a held step that gains less than one chi-square unit: it stays (ours)
-BETTER_COST = 0.5  # one unit of chi-square (cost = chi2 / 2), as ``fit._better_of``
 
 
 def releases_s(prob: Problem, z: np.ndarray, sharp: np.ndarray) -> list[list[float]] | None:
     """Per run, the finger release events of the simulated fit at ``z`` (None when a
     simulation fails or a run is simulated by a worker process)."""
+    if prob.extras.get("run_pool") is not None:  # the trajectories stay in the workers
+        return None
     sim = simulate(prob, z, sharp)
     if sim is None or any(tr is None for tr in sim[3]):
         return None
@@ -58,8 +60,8 @@ def releases_s(prob: Problem, z: np.ndarray, sharp: np.ndarray) -> list[list[flo
 def candidates(prob: Problem, z: np.ndarray, releases: list[list[float]]
                ) -> list[tuple[float, int, float, float]]:
     """(distance s, parameter index, release s, mirrored time s) of every free timer within
-    ``FLIP_WINDOW_S`` of a release of its run whose mirror image keeps the timer order, the
-    closest first."""
+    ``FLIP_WINDOW_S`` of a release of its run whose mirror image across the nearest release
+    keeps the timer order and the parameter's bounds, the closest first."""
     prior = prob.prior_values()
     names = [rn.data.name for rn in prob.runs]
     out = []
@@ -77,7 +79,7 @@ def candidates(prob: Problem, z: np.ndarray, releases: list[list[float]]
         t_new = e - np.sign(d or 1.0) * max(abs(d), FLIP_MIN_S)
         z_new = z.copy()
         z_new[k] = (t_new - prior[k]) / TIMER_SCALE_S
-        if t_new >= TIMER_GAP_S and _timers_ok(prob, z_new):
+        if t_new >= TIMER_GAP_S and f.lo <= z_new[k] <= f.hi and timers_ok(prob, z_new):
             out.append((abs(d), k, e, t_new))
     return sorted(out)
 
@@ -102,7 +104,7 @@ def across_releases(prob: Problem, sh: Polish, sharp: np.ndarray,
         z2 = best.z.copy()
         z2[k] = (t_new - prior[k]) / TIMER_SCALE_S
         # held until it beats the fit (then all free), or gains too little to reach it
-        held = _lm(prob, z2, sharp, np.delete(np.eye(prob.n_z), k, axis=1), HOLD_MAX_ITER,
+        held = lm(prob, z2, sharp, np.delete(np.eye(prob.n_z), k, axis=1), HOLD_MAX_ITER,
                    1e-4, None, None, stop_below=best.cost - BETTER_COST,
                    min_gain=HOLD_MIN_GAIN)
         if not held.cost < best.cost - BETTER_COST:  # the car does not follow: the basin holds
@@ -111,14 +113,14 @@ def across_releases(prob: Problem, sh: Polish, sharp: np.ndarray,
                     f"{e:.3f} s: across it at {t_new:.3f} s the fit ends at cost "
                     f"{held.cost:.6g} (against {best.cost:.6g}): it stays")
             continue
-        free = _lm(prob, held.z, sharp, np.eye(prob.n_z), FREE_MAX_ITER, 1e-6, None, None)
+        free = lm(prob, held.z, sharp, np.eye(prob.n_z), FREE_MAX_ITER, 1e-6, None, None)
         if log:
             log(f"  {f.name} {t_was:.3f} s, {d * 1e3:.1f} ms from the release at {e:.3f} s: "
                 f"across it the fit ends at cost {free.cost:.6g} (against {best.cost:.6g}, "
                 f"{'converged' if free.converged else free.message}), "
                 f"{f.name} {f.value(free.z[k], prior[k]):.3f} s")
         if free.converged and free.cost < best.cost - BETTER_COST:
-            free.iterations += sh.iterations + held.iterations
+            free.iterations += best.iterations + held.iterations
             free.cost_start = sh.cost_start
             free.label = sh.label
             best = free

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tuner.identify import problem, timer_flips
+import model
+from tuner.identify import problem, shooting, timer_flips
 from tuner.identify.fit import run_params
 from tuner.runs import load_run
 
@@ -50,3 +51,38 @@ def test_a_mirror_image_that_breaks_the_timer_order_is_not_tried(prob):
     assert timer_flips.candidates(prob, z, rel) == []
     # control: with timer 2 where it was, the same release makes timer 1 a candidate
     assert [k for _, k, _, _ in timer_flips.candidates(prob, np.zeros(prob.n_z), rel)] == [0]
+
+
+def test_a_timer_just_before_a_release_goes_at_least_flip_min_after_it(prob):
+    z = np.zeros(prob.n_z)
+    fire = _fire(prob, z)
+    ((d, k, e, t_new),) = timer_flips.candidates(prob, z, [[fire[3] + 0.002]])
+    assert k == 3 and d == pytest.approx(0.002)
+    assert t_new == pytest.approx(e + timer_flips.FLIP_MIN_S)  # not 2 ms after: 5
+
+
+@pytest.fixture(scope="module")
+def full_lm(prob):
+    """Levenberg-Marquardt from timers 3 and 5 30 ms off, to convergence (the control)."""
+    z0 = np.zeros(prob.n_z)
+    z0[2], z0[4] = 0.3, -0.3
+    sharp = problem.sharpness_vector(model.Sharpness())
+    return z0, sharp, shooting.lm(prob, z0, sharp, np.eye(prob.n_z), 15, 1e-6, None, None)
+
+
+def test_lm_stops_once_below_the_cost_it_is_asked_to_beat(prob, full_lm):
+    z0, sharp, full = full_lm
+    target = 0.5 * (full.cost_start + full.cost)
+    got = shooting.lm(prob, z0, sharp, np.eye(prob.n_z), 15, 1e-6, None, None,
+                      stop_below=target)
+    assert got.cost < target and not got.converged and got.message.startswith("below")
+    # control: without the target the same fit goes on, to a lower cost
+    assert full.iterations > got.iterations and full.cost < got.cost
+
+
+def test_lm_stops_when_a_step_gains_less_than_asked(prob, full_lm):
+    z0, sharp, full = full_lm
+    got = shooting.lm(prob, z0, sharp, np.eye(prob.n_z), 15, 1e-6, None, None,
+                      min_gain=full.cost_start)  # no step can gain all of the cost
+    assert got.iterations == 1 and got.message.startswith("a step gained less")
+    assert full.iterations > 1  # control
