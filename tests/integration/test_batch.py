@@ -285,7 +285,7 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
     import dask
     import distributed  # noqa: F401  (its configuration, the nanny's defaults)
 
-    from tuner.batch.runner import _client
+    from tuner.batch.runner import QUIET, _client
     from tuner.memory import WORKER_ENV
 
     def at_exec():
@@ -301,7 +301,13 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
         (seen,) = client.run(at_exec).values()
         (profiling,) = client.run(lambda: dask.config.get(
             "distributed.worker.profile.enabled")).values()
+        (quiet,) = client.run(lambda: {k: dask.config.get(k) for k in QUIET}).values()
     assert seen == WORKER_ENV
     assert profiling is False
     assert dask.config.get("distributed.worker.profile.enabled") is True  # Dask's default
+    assert quiet == QUIET  # the workers' bookkeeping every second or more
+    assert {k: dask.config.get(k) for k in QUIET} == {  # control: Dask's defaults, restored
+        "distributed.admin.tick.interval": "20ms",
+        "distributed.admin.system-monitor.interval": "500ms",
+        "distributed.worker.memory.monitor-interval": "100ms"}
     assert {k: os.environ.get(k) for k in keys} == before

@@ -52,6 +52,19 @@ def versions() -> dict[str, str]:
             "python": ".".join(map(str, sys.version_info[:2]))}
 
 
+# The embedded cluster's bookkeeping, less often. By default each of its five processes (two
+# workers, their nannies, this one with the scheduler) wakes its event loop every 20 ms to
+# time it, each worker and nanny reads its memory from /proc every 100 ms, and each samples
+# the host every 500 ms: on two cores they take their time from the fits. Two fits of ref04
+# side by side on two workers, interleaved three times: 29.5-31.3 s with these against
+# 30.9-33.3 s with Dask's defaults (alone in one worker 29.5 s; two plain processes side by
+# side 29.9-30.1 s). A fit allocates no Dask memory to spill, and a worker that exceeds its
+# memory limit is still stopped, 5 s later at most.
+QUIET = {"distributed.admin.tick.interval": "1s",
+         "distributed.admin.system-monitor.interval": "10s",
+         "distributed.worker.memory.monitor-interval": "5s"}
+
+
 def _cost_hint(task) -> float:
     """Bigger fits first, so that the last fit to finish is a short one."""
     return sum(Path(p).stat().st_size for p in task.fit_runs)
@@ -87,9 +100,10 @@ def _client(workers: int | None, scheduler: str | None):
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
     # no statistical profiler in the workers (it samples the fit's stack every 10 ms for a
     # dashboard nobody is shown; the six bundled fits 235.3 s with it, 227.7 s without, back
-    # to back: about the spread of two runs of the same code)
+    # to back: about the spread of two runs of the same code), and the clock-work of every
+    # process (``QUIET``)
     with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
-                          "distributed.worker.profile.enabled": False}), \
+                          "distributed.worker.profile.enabled": False, **QUIET}), \
             mock.patch.dict(os.environ, WORKER_ENV), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          # ":0", a free port: None still binds :8787 and warns when another
