@@ -5,6 +5,7 @@ recorded while the job goes on, leave-one-out predictions, the batch notebook; a
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -297,7 +298,10 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
         "MALLOC_TRIM_THRESHOLD_"] == 65536  # what a worker would start with
     keys = [*WORKER_ENV, "PYTHONHASHSEED"]
     before = {k: os.environ.get(k) for k in keys}
+    level = logging.getLogger("distributed").level
+    assert level != logging.CRITICAL
     with _client(1, None) as client:
+        assert logging.getLogger("distributed").level == logging.ERROR  # silence_logs
         (seen,) = client.run(at_exec).values()
         (profiling,) = client.run(lambda: dask.config.get(
             "distributed.worker.profile.enabled")).values()
@@ -311,3 +315,4 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
         "distributed.admin.system-monitor.interval": "500ms",
         "distributed.worker.memory.monitor-interval": "100ms"}
     assert {k: os.environ.get(k) for k in keys} == before
+    assert logging.getLogger("distributed").level == level  # quiet while closing, then back

@@ -102,16 +102,30 @@ def _client(workers: int | None, scheduler: str | None):
     # dashboard nobody is shown; the six bundled fits 235.3 s with it, 227.7 s without, back
     # to back: about the spread of two runs of the same code), and the clock-work of every
     # process (``QUIET``)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
-                          "distributed.worker.profile.enabled": False, **QUIET}), \
-            mock.patch.dict(os.environ, WORKER_ENV), \
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         # ":0", a free port: None still binds :8787 and warns when another
-                         # cluster has it (dask/distributed#8136, #7207)
-                         dashboard_address=":0", silence_logs=logging.ERROR,
-                         env=env) as cluster, \
-            Client(cluster) as client:
-        yield client
+    level = logging.getLogger("distributed").level  # (silence_logs sets it: restored)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
+                              "distributed.worker.profile.enabled": False, **QUIET}), \
+                mock.patch.dict(os.environ, WORKER_ENV), \
+                LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                             # ":0", a free port: None still binds :8787 and warns when another
+                             # cluster has it (dask/distributed#8136, #7207)
+                             dashboard_address=":0", silence_logs=logging.ERROR,
+                             env=env) as cluster, \
+                Client(cluster) as client:
+            yield client
+            # (reached when the job went well) a worker whose heartbeat is in flight as the
+            # scheduler closes logs "Failed to communicate with scheduler during heartbeat" with
+            # its traceback (dask/distributed#7105): nothing is lost by then, nothing to show
+            client.run(_quiet_close, on_error="ignore")
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    finally:
+        logging.getLogger("distributed").setLevel(level)
+
+
+def _quiet_close() -> None:
+    """Run on each embedded worker before the cluster closes: its closing chatter unshown."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 def _check_versions(client) -> int:
