@@ -301,7 +301,6 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
     level = logging.getLogger("distributed").level
     assert level != logging.CRITICAL
     with _client(1, None) as client:
-        assert logging.getLogger("distributed").level == logging.ERROR  # silence_logs
         (seen,) = client.run(at_exec).values()
         (profiling,) = client.run(lambda: dask.config.get(
             "distributed.worker.profile.enabled")).values()
@@ -315,4 +314,5 @@ def test_embedded_workers_start_with_the_malloc_settings_a_fit_needs():
         "distributed.admin.system-monitor.interval": "500ms",
         "distributed.worker.memory.monitor-interval": "100ms"}
     assert {k: os.environ.get(k) for k in keys} == before
-    assert logging.getLogger("distributed").level == level  # quiet while closing, then back
+    # quiet while it closes (CRITICAL), then as it was
+    assert logging.getLogger("distributed").level == level

@@ -102,7 +102,7 @@ def _client(workers: int | None, scheduler: str | None):
     # dashboard nobody is shown; the six bundled fits 235.3 s with it, 227.7 s without, back
     # to back: about the spread of two runs of the same code), and the clock-work of every
     # process (``QUIET``)
-    level = logging.getLogger("distributed").level  # (silence_logs sets it: restored)
+    level = logging.getLogger("distributed").level  # (set to CRITICAL below: restored)
     try:
         with dask.config.set({"distributed.nanny.pre-spawn-environ": pre,
                               "distributed.worker.profile.enabled": False, **QUIET}), \
