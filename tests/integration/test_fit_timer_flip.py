@@ -38,6 +38,8 @@ def _fit(cr):
 def test_a_timer_next_to_a_release_is_tried_across_it(camp05, monkeypatch):
     release = min(campaign.true_releases_s(camp05), key=lambda e: abs(e - 2.0))
     res, fitted, truth = _fit(camp05)
+    sheet = np.asarray(camp05.nominal_setup["timers"]["fire_s"], float)
+    assert np.max(np.abs(sheet[4:] - truth[4:])) > 0.025  # control: the crew's sheet, unfitted
     assert truth[5] > release and fitted[5] > release  # timer 6 after it, as in the truth
     assert np.max(np.abs(fitted[4:] - truth[4:])) < 0.010
     assert "across a finger release" in res.solution.polish.message

@@ -300,9 +300,6 @@ class _RunnerUp(NamedTuple):
     t_shoot: float
 
 
-BETTER_COST = polish_mod.BETTER_COST  # (a better fit by one chi-square unit at least)
-
-
 def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hessian: str,
                t0: float, log: Callable[[str], None] | None) -> FitResult:
     """The collocation's result, unless the converged shooting fit it was started after
@@ -317,7 +314,7 @@ def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hess
     if res.success and res.problem is not None:
         r = polish_mod.simulate(res.problem, sh.z, runner_up.target)
         mine = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
-    if res.success and not mine < res.cost - BETTER_COST:
+    if res.success and not mine < res.cost - polish_mod.BETTER_COST:
         return res  # (as good a fit stays the collocation's result)
     if log:
         theirs = f"cost {mine:.7g} against {res.cost:.7g}" if res.success else res.status
@@ -415,11 +412,13 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log)
     sh.label = "single shooting over growing windows (sensitivity LM)"
-    if sh.converged:  # a timer ended next to a finger release: the other side tried
-        sh = timer_flips.across_releases(prob, sh, target, log)
+    r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
+    if r is not None:  # a timer ended next to a finger release: the other side tried
+        flipped = timer_flips.across_releases(prob, sh, target, log, sim=r)
+        if flipped is not sh:
+            sh, r = flipped, polish_mod.simulate(prob, flipped.z, target)
     if log:
         log(sh.line())
-    r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
     if r is None:
         if log:
             log("  shooting did not converge: the collocation fits")

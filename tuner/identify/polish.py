@@ -38,10 +38,10 @@ REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
 # within 1 %: the bias of the discretisation).
-BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
-#                   better fit; less is no evidence of one [ours]
 DEPART_FACTOR = 1.5
 DEPART_MARGIN = 10.0
+BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
+#                   better fit; less is no evidence of one [ours]
 
 
 @dataclass

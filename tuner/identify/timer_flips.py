@@ -36,17 +36,20 @@ FLIP_WINDOW_S = 0.015  # a timer this close to a release may be on its wrong sid
 FLIP_MIN_S = 0.005  # the mirror image at least this far across the release (ours)
 MAX_FLIPS = 3  # candidates tried per fit, the closest first (ours: a failed try costs 1.6-3 s,
 #               a kept one about 5 s)
-HOLD_MAX_ITER = 12  # Jacobians with the timer held across the release
-FREE_MAX_ITER = 30  # then all free
+HOLD_MAX_ITER = 12  # Jacobians with the timer held across the release (ours: camp05's
+#                    held fit beat the kept one in 4)
+FREE_MAX_ITER = 30  # then all free (ours: camp05's ended in 6)
 HOLD_MIN_GAIN = 0.5  # a held step that gains less than one chi-square unit: it stays (ours)
 
 
-def releases_s(prob: Problem, z: np.ndarray, sharp: np.ndarray) -> list[list[float]] | None:
-    """Per run, the finger release events of the simulated fit at ``z`` (None when a
-    simulation fails or a run is simulated by a worker process)."""
+def releases_s(prob: Problem, z: np.ndarray, sharp: np.ndarray, sim: tuple | None = None
+               ) -> list[list[float]] | None:
+    """Per run, the finger release events of the simulated fit at ``z`` (``sim``: its
+    ``polish.simulate`` if already taken; None when a simulation fails or a run is simulated
+    by a worker process)."""
     if prob.extras.get("run_pool") is not None:  # the trajectories stay in the workers
         return None
-    sim = simulate(prob, z, sharp)
+    sim = simulate(prob, z, sharp) if sim is None else sim
     if sim is None or any(tr is None for tr in sim[3]):
         return None
     out = []
@@ -85,11 +88,13 @@ def candidates(prob: Problem, z: np.ndarray, releases: list[list[float]]
 
 
 def across_releases(prob: Problem, sh: Polish, sharp: np.ndarray,
-                    log: Callable[[str], None] | None = None) -> Polish:
-    """``sh`` (a converged shooting fit), or the better fit found with one of its timers
-    moved across the release it ended next to (module docstring)."""
+                    log: Callable[[str], None] | None = None, sim: tuple | None = None
+                    ) -> Polish:
+    """``sh`` (a converged shooting fit; ``sim`` its simulation, if taken), or the better
+    fit found with one of its timers moved across the release it ended next to (module
+    docstring)."""
     t0 = time.perf_counter()
-    rel = releases_s(prob, sh.z, sharp)
+    rel = releases_s(prob, sh.z, sharp, sim)
     if rel is None:
         return sh
     best, tried, done = sh, 0, set()
