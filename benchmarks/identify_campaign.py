@@ -20,6 +20,12 @@ group of timers fired between the same two true finger releases, weights from th
 covariance: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times
 where both reach the same cost (within 1 %).
 
+Beside them, per run, the bound: the worst timer error of the least-change split of the
+sheet when each group's flow-weighted mean is known exactly and everything else is too
+(``campaign.timer_split_bound_s``). A log cannot tell which of the timers fired between the
+same two releases the sheet has wrong, so a run whose bound is above 10 ms cannot have every
+timer within 10 ms whatever fits it, short of guessing.
+
     .venv/bin/python benchmarks/identify_campaign.py [-n 20] [--seed 2026] [--json]
     # on two cores: two parts, then their summary
     ... --part 0/2 --out a.json & ... --part 1/2 --out b.json; ... --merge a.json b.json
@@ -65,15 +71,6 @@ _TO_SI = {"rpm": np.pi / 30.0, "mph": 0.44704, "g": 9.80665, "psi": 6894.7572931
 INJECTED = {c[1]: c[5] * _TO_SI[c[2]] for c in ref.COLUMNS}
 
 
-_RELEASES: dict[str, list[float]] = {}  # per run: its true finger releases (one simulation)
-
-
-def true_releases_s(cr) -> list[float]:
-    if cr.name not in _RELEASES:
-        _RELEASES[cr.name] = campaign.true_releases_s(cr)
-    return _RELEASES[cr.name]
-
-
 def scored(free) -> bool:
     return free.group != "engine_multiplier"
 
@@ -92,7 +89,7 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr, hit_found_s: fl
     # true finger releases (tuner/identify/timers_seen.py); a group after the last: nothing
     cov = np.asarray(corr, float) * np.outer(stderr, stderr)
     gs = timers_seen.groups([f.name for f in free], tv, cov,
-                            {None: true_releases_s(cr)})
+                            {None: campaign.true_releases_s(cr)})
     seen = [abs(np.dot(g.weights, values[list(g.params)] - tv[list(g.params)]))
             for g in gs if g.seen]
     return {"coverage": float(inside[keep].mean()), "n_scored": int(keep.sum()),
@@ -167,6 +164,10 @@ def summary(rows: list[dict]) -> dict:
             / len(rows),
             "worst_seen_timer_le_10ms": sum(r.get("worst_seen_timer_ms", 1e9) <= 10.0
                                             for r in rows) / len(rows),
+            # the same for the least-change split of the sheet with exact data and every
+            # other parameter known (datasets/campaign.py timer_split_bound_s)
+            "bound_worst_timer_le_10ms": sum(r.get("bound_worst_timer_ms", 1e9) <= 10.0
+                                             for r in rows) / len(rows),
             "median_wall_s": float(np.median([r["wall_s"] for r in rows])),
             # runs whose launch the fit left out (and said so): their floor is of the rest
             "launch_left_out": sum(r.get("launch_left_out", False) for r in rows)}
@@ -222,20 +223,23 @@ def main() -> int:
         runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
         rows = {"product": [], "peer": []}
         print(f"{'run':7s} {'what':22s} | {'method':8s} {'ok':3s} {'cost':>8s} {'s':>6s} "
-              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} floor  timer groups")
+              f"{'cover':>5s} {'|z|':>5s} {'timer ms':>8s} {'seen ms':>7s} {'bound':>5s} floor  "
+              f"timer groups")
         for cr in runs[k_part::n_part]:
+            bound_ms = float(np.max(campaign.timer_split_bound_s(cr)) * 1e3)
             methods = [("product", functools.partial(product, log=print if a.log else None))]
             methods += [] if a.no_peer else [("peer", peer)]
             for label, fn in methods:
                 r = fn(cr, a.recipe)
                 r["run"] = cr.name
+                r["bound_worst_timer_ms"] = bound_ms
                 rows[label].append(r)
                 ok = "yes" if r["success"] else "NO"
                 print(f"{cr.name:7s} {cr.notes:22s} | {label:8s} {ok:3s} {r['cost']:8.1f}"
                       f" {r['wall_s']:6.1f} {r.get('coverage', np.nan):5.2f}"
                       f" {r.get('median_abs_z', np.nan):5.2f}"
                       f" {r.get('worst_timer_ms', np.nan):8.1f}"
-                      f" {r.get('worst_seen_timer_ms', np.nan):7.1f}"
+                      f" {r.get('worst_seen_timer_ms', np.nan):7.1f} {bound_ms:5.1f}"
                       f" {r.get('noise_floor', False)!s:5s}  {r.get('timer_groups', '')}",
                       flush=True)
                 if a.out:  # after every fit: a stopped campaign keeps what it has

@@ -157,14 +157,67 @@ def make_campaign(n: int, out: Path, seed: int = 2026, max_slip: float = 0.3
     return runs
 
 
-def true_releases_s(run: CampaignRun) -> list[float]:
-    """The finger releases of the true run (switched model): the only moments at which the
-    log shows the cannon's bleed, hence what its timers can be fitted from."""
-    from tuner.identify.timers_seen import release_times_s
+_TRUE_RUNS: dict[Path, object] = {}  # per campaign run: its true simulation (done once)
 
-    ps = model.ParameterSet.from_docs(run.truth_car, run.truth_setup, run.track)
-    d = model.simulate(ps, "switched", t_end_s=ref.SIM_S, rate_hz=1000.0).data
-    return release_times_s(d["time_s"].to_numpy(), d["fingers_free"].to_numpy())
+
+def true_run_data(run: CampaignRun):
+    """The true run (switched model, 1 kHz), simulated once per campaign run."""
+    if run.path not in _TRUE_RUNS:
+        ps = model.ParameterSet.from_docs(run.truth_car, run.truth_setup, run.track)
+        _TRUE_RUNS[run.path] = model.simulate(ps, "switched", t_end_s=ref.SIM_S,
+                                              rate_hz=1000.0).data
+    return _TRUE_RUNS[run.path]
+
+
+def true_releases_s(run: CampaignRun, merge_s: float | None = None) -> list[float]:
+    """The finger releases of the true run (switched model): the only moments at which the
+    log shows the cannon's bleed, hence what its timers can be fitted from. ``merge_s``:
+    releases closer than this are one event (default: as the fit's own timer groups)."""
+    from tuner.identify.timers_seen import EVENT_MERGE_S, release_times_s
+
+    d = true_run_data(run)
+    return release_times_s(d["time_s"].to_numpy(), d["fingers_free"].to_numpy(),
+                           EVENT_MERGE_S if merge_s is None else merge_s)
+
+
+def timer_split_bound_s(run: CampaignRun) -> np.ndarray:
+    """Per timer, the error left by the best split of the crew's sheet a log of this run
+    allows, even to a fit that knew every other parameter exactly.
+
+    A release shows only the bled volume (seed 000 eqs 13-17), in which a timer fired before
+    it counts with the flow its jet opens at (eqs 14-15: Q ~ d^2 sqrt(P)). Timers fired
+    between the same two releases (every finger on its own here, not merged) are therefore
+    seen as one flow-weighted mean; a timer after the last release not at all. The log
+    fixes each such mean at the truth; the split inside a group, and an unseen timer, can
+    come only from the sheet. This returns the error of the split that changes the sheet
+    least, which is what the fit's equal timer priors choose given exact data (with equal
+    jets it is also the split with the smallest worst error when nothing says which of the
+    group's timers the sheet has wrong)."""
+    d = true_run_data(run)
+    true = np.asarray(run.truth_setup["timers"]["fire_s"], float)
+    jets_m = np.asarray(run.truth_setup["timers"]["jet_diameter_mm"], float) * 1e-3
+    p_Pa = np.interp(true, d["time_s"].to_numpy(), d["cannon_pressure_Pa"].to_numpy())
+    return least_change_split_error_s(
+        true, np.asarray(run.nominal_setup["timers"]["fire_s"], float),
+        jets_m**2 * np.sqrt(np.maximum(p_Pa, 0.0)), true_releases_s(run, merge_s=0.0))
+
+
+def least_change_split_error_s(true_s: np.ndarray, sheet_s: np.ndarray, flow: np.ndarray,
+                               releases_s: list[float]) -> np.ndarray:
+    """Per timer, |best - true| where ``best`` is the sheet moved so that each group's
+    ``flow``-weighted mean (timers fired between the same two releases) is the truth's, with
+    the least change (min ||best - sheet||); a group after the last release keeps the
+    sheet's values. ``flow``: each jet's flow when it opens (any common unit)."""
+    best = np.array(sheet_s, float)
+    edges = [-np.inf, *releases_s]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        k = np.flatnonzero((true_s >= lo) & (true_s < hi))
+        if k.size == 0 or not np.any(flow[k] > 0):
+            continue
+        w = flow[k] / flow[k].sum()
+        shift = w @ (true_s[k] - sheet_s[k])  # what the log fixes: the weighted mean
+        best[k] = sheet_s[k] + shift * w / (w @ w)  # the least change that gives it
+    return np.abs(best - true_s)
 
 
 def true_value(run: CampaignRun, prior: model.ParameterSet, free) -> float:

@@ -38,9 +38,10 @@ class TimerGroup:
         return self.before_s is not None
 
 
-def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray) -> list[float]:
+def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray,
+                    merge_s: float = EVENT_MERGE_S) -> list[float]:
     """Times at which the count of released fingers crosses each half-integer, merged into
-    events (fingers that let go together)."""
+    events (fingers that let go within ``merge_s`` of each other; 0: every finger alone)."""
     t = np.asarray(time_s, float)
     f = np.asarray(fingers_free, float)
     out: list[float] = []
@@ -50,7 +51,7 @@ def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray) -> list[float]
             continue
         k = above[0]
         tc = t[k - 1] + (level - f[k - 1]) * (t[k] - t[k - 1]) / (f[k] - f[k - 1])
-        if not out or tc - out[-1] > EVENT_MERGE_S:
+        if not out or tc - out[-1] > merge_s:
             out.append(float(tc))
     return out
 
