@@ -15,9 +15,9 @@ same residuals, priors and bounds:
 Reported per method: convergence rate, noise-floor rate (every channel's RMS at most 1.3x the
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are
 not scored: the truth's tune has nodes between the fit's), median |z|, worst timer error,
-worst error of what the log can show of the timers (the best-known weighted mean of each
-group of timers fired between the same two true finger releases, weights from the fit's own
-covariance: ``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times
+worst error of what the log can show of the timers (the flow-weighted mean of each group
+of timers fired between the same two true finger releases, the true run's flows:
+``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times
 where both reach the same cost (within 1 %).
 
 Beside them, per run, the bound: the worst timer error of the least-change split of the
@@ -85,11 +85,15 @@ def score(cr, prior_ps, free, values, stderr, lo, hi, rms, corr, hit_found_s: fl
     z = (values - tv) / np.where(stderr > 0, stderr, np.nan)
     tim = [k for k, f in enumerate(free) if f.group == "timers"]
     floor = all(v <= 1.3 * INJECTED[c] for c, v in rms.items() if c in INJECTED)
-    # what the log can show of the timers: the mean of each group fired between the same two
-    # true finger releases (tuner/identify/timers_seen.py); a group after the last: nothing
+    # what the log can show of the timers: the flow-weighted mean of each group fired between
+    # the same two true finger releases (tuner/identify/timers_seen.py); after the last:
+    # nothing
     cov = np.asarray(corr, float) * np.outer(stderr, stderr)
+    flow = np.full(len(free), np.nan)
+    flow[tim] = campaign.true_jet_flows(cr)[[f.targets[0][1] for f in free
+                                             if f.group == "timers"]]
     gs = timers_seen.groups([f.name for f in free], tv, cov,
-                            {None: campaign.true_releases_s(cr)})
+                            {None: campaign.true_releases_s(cr)}, flow)
     seen = [abs(np.dot(g.weights, values[list(g.params)] - tv[list(g.params)]))
             for g in gs if g.seen]
     return {"coverage": float(inside[keep].mean()), "n_scored": int(keep.sum()),

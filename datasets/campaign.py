@@ -193,13 +193,20 @@ def timer_split_bound_s(run: CampaignRun) -> np.ndarray:
     least, which is what the fit's equal timer priors choose given exact data (with equal
     jets it is also the split with the smallest worst error when nothing says which of the
     group's timers the sheet has wrong)."""
-    d = true_run_data(run)
-    true = np.asarray(run.truth_setup["timers"]["fire_s"], float)
-    jets_m = np.asarray(run.truth_setup["timers"]["jet_diameter_mm"], float) * 1e-3
-    p_Pa = np.interp(true, d["time_s"].to_numpy(), d["cannon_pressure_Pa"].to_numpy())
     return least_change_split_error_s(
-        true, np.asarray(run.nominal_setup["timers"]["fire_s"], float),
-        jets_m**2 * np.sqrt(np.maximum(p_Pa, 0.0)), true_releases_s(run, merge_s=0.0))
+        np.asarray(run.truth_setup["timers"]["fire_s"], float),
+        np.asarray(run.nominal_setup["timers"]["fire_s"], float), true_jet_flows(run),
+        true_releases_s(run, merge_s=0.0))
+
+
+def true_jet_flows(run: CampaignRun) -> np.ndarray:
+    """Per timer, the flow its jet opens at in the true run (``timers_seen.jet_flows``)."""
+    from tuner.identify.timers_seen import jet_flows
+
+    d = true_run_data(run)
+    return jet_flows(run.truth_setup["timers"]["fire_s"],
+                     np.asarray(run.truth_setup["timers"]["jet_diameter_mm"], float) * 1e-3,
+                     d["time_s"].to_numpy(), d["cannon_pressure_Pa"].to_numpy())
 
 
 def least_change_split_error_s(true_s: np.ndarray, sheet_s: np.ndarray, flow: np.ndarray,

@@ -223,6 +223,26 @@ def _fine_outputs(rn, w: np.ndarray, p: np.ndarray, rate_hz: float = 200.0) -> p
     return df
 
 
+def _timer_flows(prob: Problem, names: list[str], values: np.ndarray, runs: list
+                 ) -> np.ndarray:
+    """Per parameter, the flow its timer's jet opens at in the fitted run (NaN off the
+    timers): ``timers_seen.jet_flows`` at the fitted time and cannon pressure."""
+    flow = np.full(len(names), np.nan)
+    by_name = {rn.data.name: (rn, r) for rn, r in zip(prob.runs, runs, strict=True)}
+    for i, n in enumerate(names):
+        m = timers_seen.TIMER_NAME.match(n)
+        if not m or not by_name:
+            continue
+        rn, r = by_name.get(m["run"]) or next(iter(by_name.values()))
+        k = int(m["k"]) - 1
+        jets = rn.data.ps.setup["timers"]["jet_diameter_mm"]
+        if k < len(jets):
+            flow[i] = timers_seen.jet_flows([values[i]], [jets[k] * 1e-3],
+                                            r.fitted["time_s"].to_numpy(),
+                                            r.fitted["cannon_pressure_Pa"].to_numpy())[0]
+    return flow
+
+
 def misfit_warnings(runs: list) -> list[str]:
     """One warning per run and channel whose residual RMS is above ``MISFIT_SIGMA`` times its
     noise sigma (issue 15: the model misses something there, and the values fitted to that
@@ -284,9 +304,21 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
         runs.append(RunFit(d.name, ps_fit, p, _fine_outputs(rn, sol.w, p), at, meas, rms,
                            dict(zip(d.channels, map(float, d.sigma), strict=True))))
     warnings = misfit_warnings(runs)
+    names = [f.name for f in prob.free]
+    if cov is not None:
+        rel = {r.name: timers_seen.release_times_s(r.fitted["time_s"],
+                                                   r.fitted["fingers_free"]) for r in runs}
+        rel[None] = next(iter(rel.values()), [])
+        flow = _timer_flows(prob, names, values, runs)
+        gs = timers_seen.groups(names, values, cov.cov_z * TIMER_SCALE_S**2, rel, flow)
+        wide = timers_seen.widen_unseen(cov.cov_z, gs, np.array([f.prior_sd for f in prob.free]))
+        if wide is not cov.cov_z:
+            cov = Covariance(wide, cov.info_data, cov.J_z, cov.channels)
+            sd_z = cov.sd_z
+            stderr = np.array([f.stderr(zz, s, p0) for f, zz, s, p0 in
+                               zip(prob.free, z, sd_z, prior, strict=True)])
     corr = cov.corr if cov is not None else np.full((prob.n_z, prob.n_z), np.nan)
     if cov is not None:
-        names = [f.name for f in prob.free]
         weak, sing, pairs = inseparable(cov, names, np.array([f.prior_sd for f in prob.free]))
         if sing:
             warnings.append("the data cannot separate (near-singular directions): "
@@ -296,11 +328,8 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
         if pairs:
             warnings.append("strongly correlated (|r| > 0.95): "
                             + "; ".join(f"{a} ~ {b}" for a, b in pairs[:10]))
-        rel = {r.name: timers_seen.release_times_s(r.fitted["time_s"],
-                                                   r.fitted["fingers_free"]) for r in runs}
-        rel[None] = next(iter(rel.values()), [])
         cov_s = cov.cov_z * TIMER_SCALE_S**2  # seconds^2 on the timers' rows (lin, 0.1 s/z)
-        warnings += timers_seen.sentences(timers_seen.groups(names, values, cov_s, rel))
+        warnings += timers_seen.sentences(timers_seen.groups(names, values, cov_s, rel, flow))
     if not sol.success:
         warnings.insert(0, f"NOT CONVERGED: {sol.status}")
     return FitResult(sol.status, sol.success, [f.name for f in prob.free], values, stderr,

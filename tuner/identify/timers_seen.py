@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_TIMER = re.compile(r"(?:(?P<run>.+):)?setup\.timers\.fire_s\[(?P<k>\d+)\]$")
+TIMER_NAME = re.compile(r"(?:(?P<run>.+):)?setup\.timers\.fire_s\[(?P<k>\d+)\]$")
 EVENT_MERGE_S = 0.02  # releases closer than this are one event (a group of fingers at once)
 
 
@@ -56,6 +56,15 @@ def release_times_s(time_s: np.ndarray, fingers_free: np.ndarray,
     return out
 
 
+def jet_flows(fire_s: np.ndarray, jet_diameter_m: np.ndarray, time_s: np.ndarray,
+              cannon_pressure_Pa: np.ndarray) -> np.ndarray:
+    """Per timer, the flow its jet opens at, up to a common factor (seed 000 eqs 14-15:
+    Q = k A sqrt(2 P / rho), so d^2 sqrt(P) at the moment it fires): the weight with which
+    its time counts in the bled volume a later release shows."""
+    p = np.interp(np.asarray(fire_s, float), time_s, cannon_pressure_Pa)
+    return np.asarray(jet_diameter_m, float) ** 2 * np.sqrt(np.maximum(p, 0.0))
+
+
 def best_weights(block: np.ndarray) -> np.ndarray:
     """Weights (summing to 1) of the least-uncertain weighted mean of timers with covariance
     ``block``: C^-1 1 / (1' C^-1 1). Equal jets before a release: about equal weights; in
@@ -68,12 +77,16 @@ def best_weights(block: np.ndarray) -> np.ndarray:
 
 
 def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
-           releases: dict[str | None, list[float]]) -> list[TimerGroup]:
+           releases: dict[str | None, list[float]],
+           flow: np.ndarray | None = None) -> list[TimerGroup]:
     """The fitted timers (``names``/``values``, ``cov`` their covariance in s^2 over all
-    parameters) grouped per run by the release events of that run."""
+    parameters) grouped per run by the release events of that run. ``flow`` (per parameter,
+    NaN off the timers): the flow each timer's jet opens at (``jet_flows``); the weights of
+    a group are then what the log fixes, the flow-weighted mean, rather than the best-known
+    mean of ``cov`` (which holds whatever the smooth model sees of the split)."""
     by_run: dict[str | None, list[tuple[int, int]]] = {}
     for i, n in enumerate(names):
-        m = _TIMER.match(n)
+        m = TIMER_NAME.match(n)
         if m:
             by_run.setdefault(m["run"], []).append((i, int(m["k"])))
     out = []
@@ -87,7 +100,9 @@ def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
                 continue
             ii = np.array([i for i, _ in idx])
             block = cov[np.ix_(ii, ii)]
-            w = best_weights(block)
+            f = None if flow is None else np.asarray(flow, float)[ii]
+            w = (f / f.sum() if f is not None and np.all(np.isfinite(f)) and np.all(f > 0)
+                 else best_weights(block))
             out.append(TimerGroup(run, tuple(int(i) for i in ii), tuple(k for _, k in idx),
                                   lo, hi, tuple(float(x) for x in w),
                                   float(np.sqrt(max(w @ block @ w, 0.0))),
@@ -123,3 +138,49 @@ def sentences(gs: list[TimerGroup]) -> list[str]:
                        f"{g.mean_se_s * 1e3:.1f} ms), not each one; the split between them "
                        f"stays near the sheet's (+-{g.each_se_s * 1e3:.0f} ms each)")
     return out
+
+
+def widen_unseen(cov_z: np.ndarray, gs: list[TimerGroup], prior_sd_z: np.ndarray
+                 ) -> np.ndarray:
+    """The posterior covariance (z units) with what the log cannot show of the timers set
+    back to the prior: for each group of timers fired between the same two releases, every
+    split that keeps its weighted mean (``g.weights``); for a group after the last release,
+    the group whole. The smooth release spreads each release over a few milliseconds, so a
+    timer fired just before one lends the smooth model a view of the split that the switched
+    truth (seed 000 eqs 1-17) does not have: on the SYNTHETIC campaign run camp19 (seed 77)
+    timer 4 ended 18.3 ms off with a standard error of 3.8 ms, where the warning rightly
+    said +-14 ms [measured 2026-12-18]. The data's information along those directions (and
+    their cross terms) is removed, the prior's kept; the result is never narrower than
+    ``cov_z`` in any direction."""
+    from .covariance import psd_max
+
+    n = cov_z.shape[0]
+    cols = []
+    for g in gs:
+        idx = list(g.params)
+        if g.seen and len(idx) < 2:
+            continue
+        if g.seen:  # the splits: an orthonormal basis of the null space of the weights
+            _, _, vt = np.linalg.svd(np.asarray(g.weights, float)[None, :])
+            basis = vt[1:].T
+        else:
+            basis = np.eye(len(idx))
+        for b in basis.T:
+            e = np.zeros(n)
+            e[idx] = b
+            cols.append(e)
+    if not cols or not np.all(np.isfinite(cov_z)):
+        return cov_z
+    E = np.array(cols).T  # n x m, orthonormal columns
+    try:
+        info = np.linalg.inv(0.5 * (cov_z + cov_z.T))
+    except np.linalg.LinAlgError:
+        return cov_z
+    Q = np.eye(n) - E @ E.T
+    prior_info = np.diag(1.0 / np.asarray(prior_sd_z, float) ** 2)
+    kept = Q @ info @ Q + E @ (E.T @ prior_info @ E) @ E.T
+    try:
+        wide = np.linalg.inv(0.5 * (kept + kept.T))
+    except np.linalg.LinAlgError:
+        return cov_z
+    return psd_max(0.5 * (cov_z + cov_z.T), 0.5 * (wide + wide.T))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.special import expit
 
 from tuner.identify import timers_seen as ts
@@ -78,3 +79,23 @@ def test_the_report_explains_the_timer_groups_in_sentences():
     res = SimpleNamespace(names=NAMES[:2], corr=np.eye(2), warnings=ts.sentences(gs))
     text = confounded_sentences(res)
     assert len(text) == 1 and text[0].startswith("Timers 1 and 2 both fire before")
+
+
+def test_jet_flows_go_with_the_area_and_the_root_of_the_pressure():
+    t = np.array([0.0, 2.0])
+    p = np.array([1.0e6, 1.0e6])
+    f = ts.jet_flows([0.5, 1.0], [0.2e-3, 0.4e-3], t, p)
+    assert f[1] / f[0] == pytest.approx(4.0)  # twice the diameter
+    f = ts.jet_flows([0.0, 2.0], [0.2e-3, 0.2e-3], t, np.array([1.0e6, 4.0e6]))
+    assert f[1] / f[0] == pytest.approx(2.0)  # four times the pressure
+
+
+def test_a_group_weighs_its_timers_by_their_jets_flows_when_given():
+    names = ["setup.timers.fire_s[1]", "setup.timers.fire_s[2]"]
+    values = np.array([0.50, 0.80])
+    cov = np.diag([1e-4, 4e-4])  # the covariance alone would weigh 0.8 / 0.2
+    rel = {None: [0.9]}
+    g, = ts.groups(names, values, cov, rel, flow=np.array([1.0, 4.0]))
+    assert g.weights == pytest.approx((0.2, 0.8))
+    g0, = ts.groups(names, values, cov, rel)  # control: without flows, the covariance's
+    assert g0.weights == pytest.approx((0.8, 0.2))
