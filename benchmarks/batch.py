@@ -69,7 +69,7 @@ def main() -> None:
           f"({'multithreaded' if a.threaded else 'single-threaded'} BLAS)")
 
     run_task(tasks[-1].to_dict(), job.free, job.fit)  # warm-up: the serial loop's CasADi
-    t_serial, t_batch, agree, walls, n_ok = [], [], [], [], 0
+    t_serial, t_batch, agree, walls, n_ok, n_fits = [], [], [], [], 0, len(tasks)
     for k in range(a.repeat):
         # serial first on even rounds, batch first on odd: drift falls on both alike
         for what in (("serial", "batch") if k % 2 == 0 else ("batch", "serial")):
@@ -80,7 +80,7 @@ def main() -> None:
             else:
                 t, s, table = batch(job, a.workers)
                 t_batch.append(t)
-                n_ok = s.n_ok
+                n_ok, n_fits = s.n_ok, s.n_fits
             print(f"round {k + 1}/{a.repeat}: {what} {t:.1f} s", flush=True)
         agree += [abs(table.loc[i, "cost"] - o["row"]["cost"]) <= 1e-6 * abs(o["row"]["cost"])
                   for i, o in serial.items() if o["status"] == "ok" and i in table.index]
@@ -92,7 +92,7 @@ def main() -> None:
           f"{walls_a.max():.1f} s each" + (f"; median of {_each(t_serial)}"
                                             if a.repeat > 1 else ""))
     print(f"{f'tuner batch, {a.workers} workers':28s}{mb:10.1f}   "
-          f"{n_ok}/{len(tasks)} ok" + (f"; median of {_each(t_batch)}" if a.repeat > 1 else ""))
+          f"{n_ok}/{n_fits} ok" + (f"; median of {_each(t_batch)}" if a.repeat > 1 else ""))
     if a.repeat > 1:
         pairs = ", ".join(f"{x / y:.2f}x" for x, y in zip(t_serial, t_batch, strict=True))
         print(f"each round's ratio: {pairs}")

@@ -16,15 +16,17 @@ Reported per method: convergence rate, noise-floor rate (every channel's RMS at 
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are
 not scored: the truth's tune has nodes between the fit's), median |z|, worst timer error,
 worst error of what the log can show of the timers (the flow-weighted mean of each group
-of timers fired between the same two true finger releases, the true run's flows:
-``tuner/identify/timers_seen.py``), wall time, and the ratio of wall times
+of timers fired between the same two true finger release events, fingers within 20 ms one
+event as in the fit's own warnings, the true run's flows: ``tuner/identify/timers_seen.py``),
+wall time, and the ratio of wall times
 where both reach the same cost (within 1 %).
 
 Beside them, per run, the bound: the worst timer error of the least-change split of the
 sheet when each group's flow-weighted mean is known exactly and everything else is too
-(``campaign.timer_split_bound_s``). A log cannot tell which of the timers fired between the
-same two releases the sheet has wrong, so a run whose bound is above 10 ms cannot have every
-timer within 10 ms whatever fits it, short of guessing.
+(``campaign.timer_split_bound_s``; every finger's release on its own). A log cannot tell
+which of the timers fired between the same two releases the sheet has wrong, so a run whose
+bound is above 10 ms cannot have every timer within 10 ms whatever fits it, short of
+guessing.
 
     .venv/bin/python benchmarks/identify_campaign.py [-n 20] [--seed 2026] [--json]
     # on two cores: two parts, then their summary

@@ -157,16 +157,19 @@ def make_campaign(n: int, out: Path, seed: int = 2026, max_slip: float = 0.3
     return runs
 
 
-_TRUE_RUNS: dict[Path, object] = {}  # per campaign run: its true simulation (done once)
+_TRUE_RUNS: dict[tuple, object] = {}  # per campaign run: its true simulation (done once)
 
 
 def true_run_data(run: CampaignRun):
-    """The true run (switched model, 1 kHz), simulated once per campaign run."""
-    if run.path not in _TRUE_RUNS:
+    """The true run (switched model, 1 kHz), simulated once per campaign run (keyed by its
+    file and its truth: another campaign written to the same folder is simulated anew)."""
+    key = (str(run.path), tuple(run.truth_setup["timers"]["fire_s"]), run.mu_level,
+           run.hit_logger_time_s)
+    if key not in _TRUE_RUNS:
         ps = model.ParameterSet.from_docs(run.truth_car, run.truth_setup, run.track)
-        _TRUE_RUNS[run.path] = model.simulate(ps, "switched", t_end_s=ref.SIM_S,
-                                              rate_hz=1000.0).data
-    return _TRUE_RUNS[run.path]
+        _TRUE_RUNS[key] = model.simulate(ps, "switched", t_end_s=ref.SIM_S,
+                                         rate_hz=1000.0).data
+    return _TRUE_RUNS[key]
 
 
 def true_releases_s(run: CampaignRun, merge_s: float | None = None) -> list[float]:
@@ -206,7 +209,7 @@ def true_jet_flows(run: CampaignRun) -> np.ndarray:
     d = true_run_data(run)
     return jet_flows(run.truth_setup["timers"]["fire_s"],
                      np.asarray(run.truth_setup["timers"]["jet_diameter_mm"], float) * 1e-3,
-                     d["time_s"].to_numpy(), d["cannon_pressure_Pa"].to_numpy())
+                     d["time_s"].to_numpy(), d["cannon_pressure_true_Pa"].to_numpy())
 
 
 def least_change_split_error_s(true_s: np.ndarray, sheet_s: np.ndarray, flow: np.ndarray,

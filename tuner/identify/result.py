@@ -239,7 +239,7 @@ def _timer_flows(prob: Problem, names: list[str], values: np.ndarray, runs: list
         if k < len(jets):
             flow[i] = timers_seen.jet_flows([values[i]], [jets[k] * 1e-3],
                                             r.fitted["time_s"].to_numpy(),
-                                            r.fitted["cannon_pressure_Pa"].to_numpy())[0]
+                                            r.fitted["cannon_pressure_true_Pa"].to_numpy())[0]
     return flow
 
 

@@ -101,8 +101,8 @@ def groups(names: list[str], values: np.ndarray, cov: np.ndarray,
             ii = np.array([i for i, _ in idx])
             block = cov[np.ix_(ii, ii)]
             f = None if flow is None else np.asarray(flow, float)[ii]
-            w = (f / f.sum() if f is not None and np.all(np.isfinite(f)) and np.all(f > 0)
-                 else best_weights(block))
+            w = (f / f.sum() if f is not None and np.all(np.isfinite(f)) and np.all(f >= 0)
+                 and f.sum() > 0 else best_weights(block))
             out.append(TimerGroup(run, tuple(int(i) for i in ii), tuple(k for _, k in idx),
                                   lo, hi, tuple(float(x) for x in w),
                                   float(np.sqrt(max(w @ block @ w, 0.0))),
@@ -177,10 +177,16 @@ def widen_unseen(cov_z: np.ndarray, gs: list[TimerGroup], prior_sd_z: np.ndarray
     except np.linalg.LinAlgError:
         return cov_z
     Q = np.eye(n) - E @ E.T
-    prior_info = np.diag(1.0 / np.asarray(prior_sd_z, float) ** 2)
-    kept = Q @ info @ Q + E @ (E.T @ prior_info @ E) @ E.T
+    rows = np.flatnonzero(np.any(E != 0.0, axis=1))  # the timers' rows (their priors)
+    sd = np.asarray(prior_sd_z, float)[rows]
+    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+        return cov_z
+    Er = E[rows]
+    kept = Q @ info @ Q + E @ (Er.T @ (Er / sd[:, None] ** 2)) @ E.T
     try:
         wide = np.linalg.inv(0.5 * (kept + kept.T))
     except np.linalg.LinAlgError:
         return cov_z
-    return psd_max(0.5 * (cov_z + cov_z.T), 0.5 * (wide + wide.T))
+    wide = 0.5 * (wide + wide.T)
+    out = psd_max(0.5 * (cov_z + cov_z.T), wide)
+    return cov_z if out is wide else out  # (psd_max could not compare them: keep cov_z)
