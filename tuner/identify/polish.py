@@ -34,6 +34,7 @@ SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
 SENS_STEP_S = 1e-3  # trapezoidal steps of the sensitivity equations along the simulation
 SENS_CHUNK = 256  # grid steps whose matrices are formed at once (a few MB: in the cache)
+SENS_KEEP = 4  # sensitivity functions kept per run, one per grid (the windows of a fit)
 REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost) moved far
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
@@ -140,16 +141,56 @@ def _run_sim(prob: Problem, r: int, z: np.ndarray) -> _RunSim:
     return cache[r]
 
 
-def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
+def _cut_sim(prob: Problem, r: int, sim: _RunSim, n_keep: int | None) -> _RunSim:
+    """``sim`` ending at its ``n_keep``-th sample (all of it for None or more): an integrator
+    over the start of the same grid, so the same CVODES steps to the same states, built once
+    per horizon and again when the full grid moves."""
+    if n_keep is None or n_keep >= len(sim.samp_idx):
+        return sim
+    cache = prob.extras.setdefault("polish_cut_sims", {})
+    hit = cache.get((r, n_keep))
+    if hit is not None and hit[0] is sim:
+        return hit[1]
+    g = int(sim.samp_idx[max(n_keep, 1) - 1])
+    grid = sim.grid[: max(g, 1) + 1]
+    integ = ca.integrator(f"{sim.integ.name()}_{n_keep}", "cvodes",
+                          _scaled_dae(prob.runs[r].m, len(prob.runs[r].p_base)), 0.0,
+                          list(grid[1:]),
+                          {"reltol": SIM_RTOL, "abstol": SIM_ATOL, "max_num_steps": 200000})
+    cut = _RunSim(integ, grid, sim.mesh_idx[sim.mesh_idx < len(grid)],
+                  sim.samp_idx[:n_keep])
+    cache[(r, n_keep)] = (sim, cut)
+    return cut
+
+
+def horizon(prob: Problem, mask: np.ndarray | None) -> list[int | None] | None:
+    """Per run, how many of its samples (from the first) hold every residual row ``mask``
+    weighs (None: all of them): a fit on a window of the data simulates only to its end."""
+    if mask is None:
+        return None
+    out: list[int | None] = []
+    for rn in prob.runs:
+        m = mask[rn.r_start: rn.r_start + len(rn.obs_idx)]
+        used = rn.obs_idx[m != 0.0] // rn.data.y.shape[0]
+        n = int(used.max()) + 1 if len(used) else 1
+        out.append(None if n >= len(rn.data.t_s) else n)
+    return out if any(n is not None for n in out) else None
+
+
+def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray,
+             keep: list[int | None] | None = None
              ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list] | None:
     """(R, w, states at the samples, trajectories) at ``z`` from CVODES simulations of every
     run: all residual rows in the order of ``prob.residual_fn``, the decision vector with the
     simulated (scaled) states on the mesh, per run the scaled states at its sample times and
     on its whole output grid (None for a run simulated by a worker process of
-    ``run_pool``, which keeps it). None when a simulation fails."""
+    ``run_pool``, which keeps it). None when a simulation fails. With ``keep``
+    (``horizon``), run r is simulated only to its ``keep[r]``-th sample: its later rows are
+    zero and its later mesh states NaN."""
+    keep = keep or [None] * len(prob.runs)
     pool = prob.extras.get("run_pool")
-    parts = (pool.simulate(z, sharp) if pool is not None
-             else [simulate_run(prob, r, z, sharp) for r in range(len(prob.runs))])
+    parts = (pool.simulate(z, sharp, keep) if pool is not None
+             else [simulate_run(prob, r, z, sharp, keep[r]) for r in range(len(prob.runs))])
     if any(part is None for part in parts):
         return None
     data, w_parts, at_samples, trajs = zip(*parts, strict=True)
@@ -157,11 +198,15 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray
     return R, np.concatenate([z, *w_parts]), list(at_samples), list(trajs)
 
 
-def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray
+def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
+                 n_keep: int | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Run ``r`` simulated at ``z``: (its data residual rows, its scaled states at the mesh
-    points, at its samples, on its whole output grid); None when the simulation fails."""
-    rn, sim = prob.runs[r], _run_sim(prob, r, z)
+    points, at its samples, on its whole output grid); None when the simulation fails. With
+    ``n_keep``, only to its ``n_keep``-th sample: the rows of later samples are zero, the
+    later mesh states NaN, and the states at the samples and on the grid end there."""
+    rn, full = prob.runs[r], _run_sim(prob, r, z)
+    sim = _cut_sim(prob, r, full, n_keep)
     p = prob.p_of(z, r, sharp)
     x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
     try:
@@ -176,8 +221,16 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray
     Xs = X[:, sim.samp_idx]
     Y = np.asarray(rn.yfun.map(len(tau))(Xs, np.tile(p[:, None], (1, len(tau))),
                                          tau[None, :]))
-    rows = (Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
-    return rows, X[:, sim.mesh_idx].ravel(order="F"), Xs, X
+    if sim is full:
+        rows = (Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
+        return rows, X[:, sim.mesh_idx].ravel(order="F"), Xs, X
+    nch, ns_ = Y.shape[0], len(sim.samp_idx)
+    rows = np.zeros(len(rn.obs_idx))
+    here = rn.obs_idx < ns_ * nch
+    rows[here] = (Y.ravel(order="F")[rn.obs_idx[here]] - rn.ymeas[here]) / rn.sig_vec[here]
+    mesh = np.full((X.shape[0], len(full.mesh_idx)), np.nan)
+    mesh[:, : len(sim.mesh_idx)] = X[:, sim.mesh_idx]
+    return rows, mesh.ravel(order="F"), Xs, X
 
 
 def _active_columns(prob: Problem, r: int) -> np.ndarray:
@@ -277,10 +330,13 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
     """The derivatives run ``r``'s sensitivity equations need, over its ``n_grid`` output
     times and ``n_samples`` sample times, with z's derivatives only in the run's active
     columns (``_active_columns``)."""
-    key = f"polish_sens_{r}_{n_grid}"  # the grid moves with the hit offset
+    # the grid moves with the hit offset, and a fit on a window of the data ends it early:
+    # the last few grids of each run are kept
+    key = f"polish_sens_{r}_{n_grid}_{n_samples}"
     if key not in prob.extras:
-        for old in [k for k in prob.extras if k.startswith(f"polish_sens_{r}_")]:
-            del prob.extras[old]
+        old = [k for k in prob.extras if k.startswith(f"polish_sens_{r}_")]
+        for k in old[: max(0, len(old) - SENS_KEEP + 1)]:
+            del prob.extras[k]
         from .solve import _p_sx
 
         rn = prob.runs[r]
@@ -311,26 +367,35 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
 
 
 def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
-                       trajs: list, basis: np.ndarray | None = None) -> np.ndarray:
+                       trajs: list, basis: np.ndarray | None = None,
+                       keep: list[int | None] | None = None) -> np.ndarray:
     """dR/dz of the simulated residuals (all rows of ``prob.residual_fn``) along the
     trajectories ``simulate`` returned at ``z``; with ``basis`` (n_z x k), dR/dy for
     z = z + basis y (only k sensitivity columns are integrated). ``jacobian_rows`` per run,
-    in the worker processes of ``run_pool`` when the problem has them."""
+    in the worker processes of ``run_pool`` when the problem has them; with ``keep``, the
+    horizons ``simulate`` had (the rows of later samples zero)."""
     Bz = np.eye(prob.n_z) if basis is None else np.asarray(basis, float)
+    keep = keep or [None] * len(prob.runs)
     pool = prob.extras.get("run_pool")
-    rows = (pool.jacobian(z, sharp, Bz) if pool is not None
-            else [jacobian_rows(prob, r, z, sharp, X, Bz) for r, X in enumerate(trajs)])
+    rows = (pool.jacobian(z, sharp, Bz, keep) if pool is not None
+            else [jacobian_rows(prob, r, z, sharp, X, Bz, keep[r])
+                  for r, X in enumerate(trajs)])
     return np.vstack([*rows, prob.prior_matrix() @ Bz, prob.smooth_rows.toarray() @ Bz])
 
 
 def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np.ndarray,
-                  Bz: np.ndarray) -> np.ndarray:
+                  Bz: np.ndarray, n_keep: int | None = None) -> np.ndarray:
     """Run ``r``'s data rows of dR/dz B along its trajectory ``X``: the forward sensitivity
     equations dS/dt = f_x S + f_z, S(0) = dx0/dz, integrated by the trapezoidal rule (steps
     of at most SENS_STEP_S), then dy/dz = y_x S + y_z at the samples. Only the columns of
     the parameters that move the run are integrated (the shared ones and its own: in a joint
-    fit, the other runs' timers leave it alone)."""
-    rn, sim = prob.runs[r], _run_sim(prob, r, z)
+    fit, the other runs' timers leave it alone). With ``n_keep``, along the trajectory
+    ``simulate_run`` gave for it: the rows of the samples after it are zero."""
+    rn = prob.runs[r]
+    sim = _cut_sim(prob, r, _run_sim(prob, r, z), n_keep)
+    if X.shape[1] != len(sim.grid):
+        raise ValueError(f"run {r}: a trajectory of {X.shape[1]} points for a grid of "
+                         f"{len(sim.grid)}")
     nx = rn.m.nx
     fns = _sens_functions(prob, r, len(sharp), len(sim.grid), len(sim.samp_idx))
     Ba = Bz[fns.act]
@@ -365,11 +430,13 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     nch = Yx.shape[1]
     Jd = (Yx @ S_samp + Yz @ Ba).reshape(ns_ * nch, len(cols))
     Jr = np.zeros((len(rn.obs_idx), Bz.shape[1]))
-    Jr[:, cols] = Jd[rn.obs_idx] / rn.sig_vec[:, None]  # (sample, channel) rows
+    kept = rn.obs_idx < ns_ * nch  # every row unless the trajectory ends early
+    obs = rn.obs_idx[kept]
+    Jr[np.ix_(kept, cols)] = Jd[obs] / rn.sig_vec[kept, None]  # (sample, channel) rows
     if rn.hit_k is not None:  # y(t - offset): dy/d offset = -dy/dt (0 before the hit)
-        dy = (-TIMER_SCALE_S * Yt[:, :, 0] * (tau > 0.0)[:, None]).ravel()[rn.obs_idx]
-        dy /= rn.sig_vec
-        Jr += np.outer(dy, Bz[rn.hit_k])
+        dy = (-TIMER_SCALE_S * Yt[:, :, 0] * (tau > 0.0)[:, None]).ravel()[obs]
+        dy /= rn.sig_vec[kept]
+        Jr[kept] += np.outer(dy, Bz[rn.hit_k])
     return Jr
 
 

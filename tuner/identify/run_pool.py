@@ -56,8 +56,9 @@ def attached(prob: Problem, workers: int) -> Iterator[RunPool | None]:
 
 
 def _serve(prob: Problem, conn, runs: list[int]) -> None:
-    """A worker's loop: ("sim", z, sharp) -> per run simulate_run without the trajectory;
-    ("jac", z, sharp, B) -> per run jacobian_rows along the trajectory kept at that point."""
+    """A worker's loop: ("sim", z, sharp, keep) -> per run simulate_run without the
+    trajectory; ("jac", z, sharp, keep, B) -> per run jacobian_rows along the trajectory kept
+    at that point (``keep``: per run its horizon, ``polish.horizon``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     kept: dict[int, tuple[bytes, np.ndarray]] = {}
     while True:
@@ -68,12 +69,12 @@ def _serve(prob: Problem, conn, runs: list[int]) -> None:
         if msg[0] == "stop":
             return
         try:
-            op, z, sharp = msg[:3]
-            key = z.tobytes() + sharp.tobytes()
+            op, z, sharp, keep = msg[:4]
+            key = z.tobytes() + sharp.tobytes() + repr(keep).encode()
             out = []
             for r in runs:
                 if op == "sim" or kept.get(r, (None,))[0] != key:
-                    part = polish.simulate_run(prob, r, z, sharp)
+                    part = polish.simulate_run(prob, r, z, sharp, keep[r])
                     if part is None:
                         kept.pop(r, None)
                         out.append(None)
@@ -82,7 +83,8 @@ def _serve(prob: Problem, conn, runs: list[int]) -> None:
                     if op == "sim":
                         out.append(part[:3])
                         continue
-                out.append(polish.jacobian_rows(prob, r, z, sharp, kept[r][1], msg[3]))
+                out.append(polish.jacobian_rows(prob, r, z, sharp, kept[r][1], msg[4],
+                                                keep[r]))
             conn.send(("ok", out))
         except Exception:  # noqa: BLE001 - the parent reports it
             conn.send(("error", traceback.format_exc().strip().splitlines()[-1]))
@@ -147,19 +149,22 @@ class RunPool:
         return out
 
     def _here(self, msg: tuple, r: int):
-        part = polish.simulate_run(self.prob, r, msg[1], msg[2])
+        part = polish.simulate_run(self.prob, r, msg[1], msg[2], msg[3][r])
         if part is None or msg[0] == "sim":
             return None if part is None else part[:3]
-        return polish.jacobian_rows(self.prob, r, msg[1], msg[2], part[3], msg[3])
+        return polish.jacobian_rows(self.prob, r, msg[1], msg[2], part[3], msg[4], msg[3][r])
 
-    def simulate(self, z: np.ndarray, sharp: np.ndarray) -> list:
-        """Per run (data rows, mesh states, sample states, None), or None where it failed."""
-        parts = self._ask(("sim", np.asarray(z, float), np.asarray(sharp, float)))
+    def simulate(self, z: np.ndarray, sharp: np.ndarray, keep: list[int | None]) -> list:
+        """Per run (data rows, mesh states, sample states, None), or None where it failed;
+        run r to its ``keep[r]``-th sample (None: to its end)."""
+        parts = self._ask(("sim", np.asarray(z, float), np.asarray(sharp, float), keep))
         return [None if p is None else (*p, None) for p in parts]
 
-    def jacobian(self, z: np.ndarray, sharp: np.ndarray, B: np.ndarray) -> list[np.ndarray]:
-        """Per run its data rows of dR/dz B at ``z`` (where ``simulate`` was last called)."""
-        rows = self._ask(("jac", np.asarray(z, float), np.asarray(sharp, float), B))
+    def jacobian(self, z: np.ndarray, sharp: np.ndarray, B: np.ndarray,
+                 keep: list[int | None]) -> list[np.ndarray]:
+        """Per run its data rows of dR/dz B at ``z`` (where ``simulate`` was last called
+        with the same ``keep``)."""
+        rows = self._ask(("jac", np.asarray(z, float), np.asarray(sharp, float), keep, B))
         if any(r is None for r in rows):
             raise RuntimeError("a run's simulation failed at a point it had simulated")
         return rows

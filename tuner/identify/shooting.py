@@ -18,7 +18,7 @@ import numpy as np
 
 from tuner import interrupt
 
-from .polish import Polish, _decrease, at_minimum, simulate, simulated_jacobian, timers_ok
+from .polish import Polish, _decrease, at_minimum, horizon, simulate, simulated_jacobian, timers_ok
 from .problem import Problem
 
 # the trust box: the largest move of one parameter in one step, in prior standard deviations;
@@ -107,7 +107,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
     """Levenberg-Marquardt over growing data windows, from the prior: ``stages`` of
     (t_start, t_end, Jacobians) each start from the last one's point (the first with the
     tables as levels for ``coarse_max_iter`` steps), then all the data for ``max_iter``
-    Jacobians. The result is the last stage's."""
+    Jacobians. The result is the last stage's. Each window is simulated to its end only
+    (``polish.horizon``): the same cost in a fraction of the time."""
     t0 = time.perf_counter()
     z = np.zeros(prob.n_z)
     steps = 0
@@ -136,8 +137,9 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None, *,
         stop_below: float | None = None, min_gain: float | None = None) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
-    weighted by ``mask`` (all of them by default). Stopped early (not converged) once the
-    cost is below ``stop_below``, or when an accepted step gains less than ``min_gain``."""
+    weighted by ``mask`` (all of them by default; a window of the data is simulated only to
+    its end, ``polish.horizon``). Stopped early (not converged) once the cost is below
+    ``stop_below``, or when an accepted step gains less than ``min_gain``."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -145,7 +147,8 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     full = B.shape[1] == prob.n_z and np.array_equal(B, np.eye(prob.n_z))
     lo, hi = (lo_z, hi_z) if full else (np.full(B.shape[1], -np.inf),
                                         np.full(B.shape[1], np.inf))
-    first = simulate(prob, z, sharp)
+    keep = horizon(prob, mask)
+    first = simulate(prob, z, sharp, keep)
     if first is None:
         return Polish(False, z, np.array([]), np.inf, np.inf, 0, time.perf_counter() - t0,
                       None, None, "the simulation at the start failed")
@@ -160,7 +163,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     Jy = None
     for it in range(max_iter):
         interrupt.check()
-        Jy = simulated_jacobian(prob, z, sharp, trajs, None if full else B) * m[:, None]
+        Jy = simulated_jacobian(prob, z, sharp, trajs, None if full else B, keep) * m[:, None]
         H, g = Jy.T @ Jy, Jy.T @ R
         y0 = z if full else np.zeros(B.shape[1])
         if at_minimum(y0, g, H, lo, hi, cost, rel_tol):
@@ -178,7 +181,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
                 step, dz = step / big, dz / big
             predicted = float(-(g @ step) - 0.5 * step @ H @ step)
             zt = np.clip(z + dz, lo_z, hi_z)
-            trial = simulate(prob, zt, sharp) if timers_ok(prob, zt) else None
+            trial = simulate(prob, zt, sharp, keep) if timers_ok(prob, zt) else None
             if trial is not None:
                 trial = (trial[0] * m, *trial[1:])
             new = 0.5 * float(trial[0] @ trial[0]) if trial is not None else np.inf
@@ -216,7 +219,8 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     else:
         msg = f"stopped after {max_iter} Jacobians"
     # the full Jacobian (for the covariance), taken at the top of the last iteration when all
-    # of z was free: at the final z when converged, one step behind it when stopped early
-    J = Jy if full else None
+    # of z was free and all the data weighed: at the final z when converged, one step behind
+    # it when stopped early
+    J = Jy if full and keep is None else None
     return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg,
                   label="single shooting (sensitivity LM)")

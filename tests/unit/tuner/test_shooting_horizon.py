@@ -1,0 +1,105 @@
+"""A fit on a window of the data simulates only to the window's end (``polish.horizon``):
+the rows it weighs and their Jacobian are those of the whole simulation, the rows after it
+are zero, and the worker processes of a joint fit give the same figures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import model
+from tuner.identify import polish, problem, run_pool, shooting
+from tuner.identify.fit import run_params
+from tuner.identify.synthetic import synthetic_run
+
+
+@pytest.fixture(scope="module")
+def joint():
+    """Two short runs with their own timers and a shared drag, off the prior."""
+    ps = model.ParameterSet.load()
+    runs = []
+    for k in range(2):
+        fire = [round(t + 0.01 * k, 3) for t in ps.setup["timers"]["fire_s"]]
+        r = synthetic_run(ps.set("car.aero.drag_coefficient", 0.72).set("timers.fire_s", fire),
+                          t_end_s=1.2, noise_seed=k, name=f"run{k}")
+        r.setup = ps.setup
+        runs.append(r)
+    ds = [problem.run_data(r, run_params(r, None)) for r in runs]
+    prob = problem.build(ds, ["timers", "aero"], intervals_per_s=10, start_refine_s=0.0)
+    sharp = problem.sharpness_vector(model.Sharpness())
+    z = 0.05 * np.sin(np.arange(prob.n_z))
+    return prob, sharp, z
+
+
+def _data_rows(prob, r):
+    rn = prob.runs[r]
+    return slice(rn.r_start, rn.r_start + len(rn.obs_idx))
+
+
+def test_the_horizon_holds_every_weighed_row(joint):
+    prob, _, _ = joint
+    assert polish.horizon(prob, None) is None
+    assert polish.horizon(prob, shooting.data_mask(prob, 99.0)) is None
+    m = shooting.data_mask(prob, 0.6, 0.2)
+    keep = polish.horizon(prob, m)
+    for r, rn in enumerate(prob.runs):
+        nch = rn.data.y.shape[0]
+        n = len(rn.data.t_s)
+        assert keep[r] is not None and 0 < keep[r] < n
+        weighed = rn.obs_idx[m[_data_rows(prob, r)] != 0.0] // nch
+        assert weighed.max() == keep[r] - 1  # the last weighed sample is the last one kept
+        assert rn.data.t_s[keep[r] - 1] <= 0.6 < rn.data.t_s[min(keep[r], n - 1)]
+
+
+def test_a_window_is_simulated_as_the_whole_run_up_to_its_end(joint):
+    prob, sharp, z = joint
+    m = shooting.data_mask(prob, 0.6, 0.2)
+    keep = polish.horizon(prob, m)
+    R, _, _, trajs = polish.simulate(prob, z, sharp)
+    Rc, wc, _, tc = polish.simulate(prob, z, sharp, keep)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs)
+    Jc = polish.simulated_jacobian(prob, z, sharp, tc, None, keep)
+    assert all(c.shape[1] < f.shape[1] for c, f in zip(tc, trajs, strict=True))  # shorter
+    for r, rn in enumerate(prob.runs):
+        rows = _data_rows(prob, r)
+        kept = rn.obs_idx < keep[r] * rn.data.y.shape[0]
+        np.testing.assert_allclose(Rc[rows][kept], R[rows][kept], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(Jc[rows][kept], J[rows][kept], rtol=0,
+                                   atol=1e-6 * np.abs(J).max())
+        assert np.all(Rc[rows][~kept] == 0.0) and np.all(Jc[rows][~kept] == 0.0)
+        # control: the whole run has residuals and derivatives after the window
+        assert np.abs(R[rows][~kept]).max() > 0.1 and np.abs(J[rows][~kept]).max() > 0.0
+    n_rest = prob.n_z + prob.smooth_rows.shape[0]  # priors and smoothness: as ever
+    np.testing.assert_allclose(Rc[-n_rest:], R[-n_rest:], rtol=0, atol=0)
+    assert np.isnan(wc[prob.n_z:]).any()  # mesh states after the horizon are not made up
+    # the cost of the window, the one LM minimises, is the same either way
+    assert 0.5 * np.sum((Rc * m) ** 2) == pytest.approx(0.5 * np.sum((R * m) ** 2), rel=1e-9)
+
+
+def test_workers_give_the_same_window(joint):
+    prob, sharp, z = joint
+    keep = polish.horizon(prob, shooting.data_mask(prob, 0.6, 0.2))
+    R, _, _, trajs = polish.simulate(prob, z, sharp, keep)
+    J = polish.simulated_jacobian(prob, z, sharp, trajs, None, keep)
+    with run_pool.attached(prob, 2):
+        R2, _, _, t2 = polish.simulate(prob, z, sharp, keep)
+        J2 = polish.simulated_jacobian(prob, z, sharp, t2, None, keep)
+        R3, _, _, t3 = polish.simulate(prob, z, sharp)  # and the whole run after it
+        J3 = polish.simulated_jacobian(prob, z, sharp, t3)
+    np.testing.assert_allclose(R2, R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J2, J, rtol=0, atol=1e-12)
+    Rf, _, _, tf = polish.simulate(prob, z, sharp)
+    np.testing.assert_allclose(R3, Rf, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J3, polish.simulated_jacobian(prob, z, sharp, tf), rtol=0,
+                               atol=1e-12)
+
+
+def test_a_windowed_lm_reports_the_cost_of_its_window(joint):
+    prob, sharp, _ = joint
+    m = shooting.data_mask(prob, 0.6, 0.2)
+    out = shooting.lm(prob, np.zeros(prob.n_z), sharp, np.eye(prob.n_z), 4, 1e-6, None,
+                      None, m)
+    R = polish.simulate(prob, out.z, sharp)[0]  # the whole run at its end point
+    assert out.cost == pytest.approx(0.5 * np.sum((R * m) ** 2), rel=1e-8)
+    assert out.cost < out.cost_start
+    assert out.J is None  # a window's Jacobian is no covariance of the whole fit
