@@ -34,7 +34,6 @@ SIM_RTOL = 1e-8
 SIM_ATOL = 1e-9  # on the scaled states (order 1)
 SENS_STEP_S = 1e-3  # trapezoidal steps of the sensitivity equations along the simulation
 SENS_CHUNK = 256  # grid steps whose matrices are formed at once (a few MB: in the cache)
-SENS_KEEP = 4  # sensitivity functions kept per run, one per grid (the windows of a fit)
 REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost) moved far
 # The simulated fitted car departs from the fitted trajectory when its cost exceeds the
 # collocation optimum's by this factor plus this margin (a fit that reproduces the run is
@@ -47,10 +46,22 @@ BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or
 
 @dataclass
 class _RunSim:
-    integ: ca.Function  # scaled x0, p -> scaled states on grid[1:]
+    dae: ca.Function  # the scaled ODE (``_scaled_dae``)
+    name: str
     grid: np.ndarray  # output times, grid[0] = 0 (the hit)
     mesh_idx: np.ndarray  # grid positions of the mesh's state columns
     samp_idx: np.ndarray  # grid positions of the sample times
+    _integ: ca.Function | None = None
+
+    @property
+    def integ(self) -> ca.Function:
+        """Scaled x0, p -> scaled states on grid[1:]; built when first asked for."""
+        if self._integ is None:
+            self._integ = ca.integrator(self.name, "cvodes", self.dae, 0.0,
+                                        list(self.grid[1:]),
+                                        {"reltol": SIM_RTOL, "abstol": SIM_ATOL,
+                                         "max_num_steps": 200000})
+        return self._integ
 
 
 @dataclass
@@ -120,57 +131,51 @@ def _scaled_dae(m, n_p: int) -> ca.Function:
 
 
 def _run_sim(prob: Problem, r: int, z: np.ndarray) -> _RunSim:
-    """Run ``r``'s integrator over its output grid (the mesh, 1 ms steps and its samples on
-    the model's clock, ``Problem.model_times``): built once, and again when the hit offset
-    at ``z`` moves the samples."""
+    """Run ``r``'s output grid (the mesh, 1 ms steps and its samples on the model's clock,
+    ``Problem.model_times``) and its integrator: made once, and again when the hit offset at
+    ``z`` moves the samples (and with it every horizon's, ``_cut_sim``)."""
     rn = prob.runs[r]
     ts = np.round(prob.model_times(z, r), 10)
     cache = prob.extras.setdefault("polish_sims", {})
     sim = cache.get(r)
     if sim is not None and np.array_equal(sim.grid[sim.samp_idx], ts):
         return sim
+    cuts = prob.extras.setdefault("polish_cut_sims", {})
+    for key in [k for k in cuts if k[0] == r]:
+        del cuts[key]
     tm = np.round(rn.mesh.times_s(), 10)
     fine = np.arange(0.0, tm[-1], SENS_STEP_S)
     grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
-    integ = ca.integrator(f"polish_{rn.data.name}", "cvodes",
-                          _scaled_dae(rn.m, len(rn.p_base)), 0.0, list(grid[1:]),
-                          {"reltol": SIM_RTOL, "abstol": SIM_ATOL, "max_num_steps": 200000})
     pos = {v: k for k, v in enumerate(grid)}
-    cache[r] = _RunSim(integ, grid, np.array([pos[v] for v in tm]),
-                       np.array([pos[v] for v in ts]))
+    cache[r] = _RunSim(_scaled_dae(rn.m, len(rn.p_base)), f"polish_{rn.data.name}", grid,
+                       np.array([pos[v] for v in tm]), np.array([pos[v] for v in ts]))
     return cache[r]
 
 
 def _cut_sim(prob: Problem, r: int, sim: _RunSim, n_keep: int | None) -> _RunSim:
-    """``sim`` ending at its ``n_keep``-th sample (all of it for None or more): an integrator
-    over the start of the same grid, so the same CVODES steps to the same states, built once
-    per horizon and again when the full grid moves."""
+    """``sim`` (run ``r``'s whole grid) ending at the last of its first ``n_keep`` samples
+    (all of it for None or more): the start of the same grid, so the same states to within
+    the integration tolerance (CVODES stops at the grid's end); made once per horizon and
+    again when the whole grid moves (``_run_sim``)."""
     if n_keep is None or n_keep >= len(sim.samp_idx):
         return sim
-    cache = prob.extras.setdefault("polish_cut_sims", {})
-    hit = cache.get((r, n_keep))
-    if hit is not None and hit[0] is sim:
-        return hit[1]
-    g = int(sim.samp_idx[max(n_keep, 1) - 1])
-    grid = sim.grid[: max(g, 1) + 1]
-    integ = ca.integrator(f"{sim.integ.name()}_{n_keep}", "cvodes",
-                          _scaled_dae(prob.runs[r].m, len(prob.runs[r].p_base)), 0.0,
-                          list(grid[1:]),
-                          {"reltol": SIM_RTOL, "abstol": SIM_ATOL, "max_num_steps": 200000})
-    cut = _RunSim(integ, grid, sim.mesh_idx[sim.mesh_idx < len(grid)],
-                  sim.samp_idx[:n_keep])
-    cache[(r, n_keep)] = (sim, cut)
-    return cut
+    cuts = prob.extras.setdefault("polish_cut_sims", {})
+    if (r, n_keep) not in cuts:
+        grid = sim.grid[: max(int(sim.samp_idx[max(n_keep, 1) - 1]), 1) + 1]
+        cuts[(r, n_keep)] = _RunSim(sim.dae, f"{sim.name}_{n_keep}", grid,
+                                    sim.mesh_idx[sim.mesh_idx < len(grid)],
+                                    sim.samp_idx[:n_keep])
+    return cuts[(r, n_keep)]
 
 
 def horizon(prob: Problem, mask: np.ndarray | None) -> list[int | None] | None:
-    """Per run, how many of its samples (from the first) hold every residual row ``mask``
-    weighs (None: all of them): a fit on a window of the data simulates only to its end."""
+    """Per run, how many of its first samples hold every residual row ``mask`` weighs
+    (None: all of them): a fit on a window of the data simulates only to its end."""
     if mask is None:
         return None
     out: list[int | None] = []
     for rn in prob.runs:
-        m = mask[rn.r_start: rn.r_start + len(rn.obs_idx)]
+        m = mask[rn.data_rows]
         used = rn.obs_idx[m != 0.0] // rn.data.y.shape[0]
         n = int(used.max()) + 1 if len(used) else 1
         out.append(None if n >= len(rn.data.t_s) else n)
@@ -185,8 +190,8 @@ def simulate(prob: Problem, z: np.ndarray, sharp: np.ndarray,
     simulated (scaled) states on the mesh, per run the scaled states at its sample times and
     on its whole output grid (None for a run simulated by a worker process of
     ``run_pool``, which keeps it). None when a simulation fails. With ``keep``
-    (``horizon``), run r is simulated only to its ``keep[r]``-th sample: its later rows are
-    zero and its later mesh states NaN."""
+    (``horizon``), run r is simulated only over its first ``keep[r]`` samples: its later rows
+    are zero, its later mesh states NaN, and its sample states end there."""
     keep = keep or [None] * len(prob.runs)
     pool = prob.extras.get("run_pool")
     parts = (pool.simulate(z, sharp, keep) if pool is not None
@@ -221,15 +226,13 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
     Xs = X[:, sim.samp_idx]
     Y = np.asarray(rn.yfun.map(len(tau))(Xs, np.tile(p[:, None], (1, len(tau))),
                                          tau[None, :]))
-    if sim is full:
-        rows = (Y.ravel(order="F")[rn.obs_idx] - rn.ymeas) / rn.sig_vec
-        return rows, X[:, sim.mesh_idx].ravel(order="F"), Xs, X
-    nch, ns_ = Y.shape[0], len(sim.samp_idx)
+    kept = rn.obs_idx < Y.size  # every row unless the horizon ends the run early
     rows = np.zeros(len(rn.obs_idx))
-    here = rn.obs_idx < ns_ * nch
-    rows[here] = (Y.ravel(order="F")[rn.obs_idx[here]] - rn.ymeas[here]) / rn.sig_vec[here]
-    mesh = np.full((X.shape[0], len(full.mesh_idx)), np.nan)
-    mesh[:, : len(sim.mesh_idx)] = X[:, sim.mesh_idx]
+    rows[kept] = (Y.ravel(order="F")[rn.obs_idx[kept]] - rn.ymeas[kept]) / rn.sig_vec[kept]
+    mesh = X[:, sim.mesh_idx]
+    if sim is not full:
+        mesh = np.hstack([mesh, np.full((X.shape[0], len(full.mesh_idx) - mesh.shape[1]),
+                                        np.nan)])
     return rows, mesh.ravel(order="F"), Xs, X
 
 
@@ -245,9 +248,11 @@ class _Buffered:
     the outputs' nonzeros scattered into dense arrays by cached indices, without the DM
     conversions that cost more than the evaluation itself (0.47 s against 0.28 s per run)."""
 
-    def __init__(self, f: ca.Function, blocks: list[tuple[int, int, int]]):
-        """``blocks[i]`` = (n, rows, cols): output i is ``rows x (n * cols)`` (a function
-        mapped ``n`` times), returned as an ``(n, rows, cols)`` array."""
+    def __init__(self, f: ca.Function, blocks: list[tuple[int, int, int]],
+                 base: ca.Function | None = None):
+        """``blocks[i]`` = (n, rows, cols): output i is ``rows x (n * cols)`` (``base``, a
+        function of ``rows x cols`` outputs, mapped ``n`` times: ``f``), returned as an
+        ``(n, rows, cols)`` array."""
         self.f = f
         self.buf, self.ev = f.buffer()
         self.ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
@@ -256,16 +261,16 @@ class _Buffered:
             self.buf.set_arg(i, a)
         for i, a in enumerate(self.outs):
             self.buf.set_res(i, a)
-        self.shapes, self.flat = [], []
+        # each copy's nonzeros: the first copy's pattern (base's, in the same column-major
+        # order), shifted; read from base, not from the n copies (n x nnz triplets)
+        self.shapes, self.first = [], []
         for i, (n, nr, nc) in enumerate(blocks):
             rows, cols = (np.asarray(v, dtype=np.int64)
-                          for v in f.sparsity_out(i).get_triplet())
-            k, j = np.divmod(cols, nc)
+                          for v in (base or f).sparsity_out(i).get_triplet())
+            if len(rows) * n != f.nnz_out(i):
+                raise ValueError(f"{f.name()} output {i}: not {n} copies of one pattern")
             self.shapes.append((n, nr, nc))
-            self.flat.append((k * nr + rows) * nc + j)
-        # each copy's nonzeros: the first copy's pattern, shifted
-        self.first = [f[: len(f) // shape[0]] for f, shape in zip(self.flat, self.shapes,
-                                                                  strict=True)]
+            self.first.append(rows * nc + cols)
 
     def __call__(self, *args) -> list[np.ndarray]:
         self.evaluate(*args)
@@ -330,13 +335,10 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
     """The derivatives run ``r``'s sensitivity equations need, over its ``n_grid`` output
     times and ``n_samples`` sample times, with z's derivatives only in the run's active
     columns (``_active_columns``)."""
-    # the grid moves with the hit offset, and a fit on a window of the data ends it early:
-    # the last few grids of each run are kept
-    key = f"polish_sens_{r}_{n_grid}_{n_samples}"
-    if key not in prob.extras:
-        old = [k for k in prob.extras if k.startswith(f"polish_sens_{r}_")]
-        for k in old[: max(0, len(old) - SENS_KEEP + 1)]:
-            del prob.extras[k]
+    # one set per horizon (n_samples: the whole run, or a window's first samples), made
+    # again when the hit offset moves the grid
+    cache = prob.extras.setdefault("polish_sens", {})
+    if cache.get((r, n_samples), (None,))[0] != n_grid:
         from .solve import _p_sx
 
         rn = prob.runs[r]
@@ -357,13 +359,13 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         yj = ca.Function("yj", [xs, zs, shs, t], [y_x, ca.jacobian(y, za), ydot])
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
         once = [False, True, True, False]  # z and sharpness: not mapped
-        prob.extras[key] = _RunSens(
+        cache[(r, n_samples)] = n_grid, _RunSens(
             _Buffered(fj.map(n_grid, [False, True, False, True], [False, False]),
-                      [(n_grid, nx, nx), (n_grid, nx, nt)]),
+                      [(n_grid, nx, nx), (n_grid, nx, nt)], fj),
             _Buffered(yj.map(n_samples, once, [False, False, False]),
-                      [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)]),
+                      [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)], yj),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
-    return prob.extras[key]
+    return cache[(r, n_samples)][1]
 
 
 def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,

@@ -333,6 +333,11 @@ class RunNLP:
     r_start: int = 0  # first row of its data residuals in R
     hit_k: int | None = None  # its hit offset's entry in z (the hit group free)
 
+    @property
+    def data_rows(self) -> slice:
+        """Its data residual rows in R."""
+        return slice(self.r_start, self.r_start + len(self.obs_idx))
+
 
 @dataclass
 class Problem:
@@ -386,7 +391,7 @@ class Problem:
         for rn in self.runs:
             d = rn.data
             nch = len(d.channels)
-            r = R[rn.r_start: rn.r_start + len(rn.obs_idx)]
+            r = R[rn.data_rows]
             t = d.t_s[rn.obs_idx // nch]
             ch = rn.obs_idx % nch
             for k in range(nch):

@@ -96,7 +96,7 @@ class RunPool:
     def __init__(self, prob: Problem, workers: int):
         z0 = np.zeros(prob.n_z)
         for r in range(len(prob.runs)):  # the integrators built once, before the fork
-            polish._run_sim(prob, r, z0)
+            _ = polish._run_sim(prob, r, z0).integ
         ctx = mp.get_context("fork")
         n_runs = len(prob.runs)
         self.prob = prob

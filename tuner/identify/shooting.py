@@ -138,8 +138,9 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         stop_below: float | None = None, min_gain: float | None = None) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
     weighted by ``mask`` (all of them by default; a window of the data is simulated only to
-    its end, ``polish.horizon``). Stopped early (not converged) once the cost is below
-    ``stop_below``, or when an accepted step gains less than ``min_gain``."""
+    its end, ``polish.horizon``: then its mesh states are NaN after the window, its sample
+    states end there and it holds no Jacobian). Stopped early (not converged) once the cost
+    is below ``stop_below``, or when an accepted step gains less than ``min_gain``."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -221,6 +222,6 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     # the full Jacobian (for the covariance), taken at the top of the last iteration when all
     # of z was free and all the data weighed: at the final z when converged, one step behind
     # it when stopped early
-    J = Jy if full and keep is None else None
+    J = Jy if full and mask is None else None
     return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg,
                   label="single shooting (sensitivity LM)")
