@@ -10,28 +10,7 @@ import signal
 import numpy as np
 import pytest
 
-import model
-from tuner.identify import polish, problem, run_pool
-from tuner.identify.fit import run_params
-from tuner.identify.synthetic import synthetic_run
-
-
-@pytest.fixture(scope="module")
-def joint():
-    """Three short runs, two timer settings: shared drag, each run its own timers."""
-    ps = model.ParameterSet.load()
-    runs = []
-    for k in range(3):
-        fire = [round(t + 0.01 * k, 3) for t in ps.setup["timers"]["fire_s"]]
-        r = synthetic_run(ps.set("car.aero.drag_coefficient", 0.72).set("timers.fire_s", fire),
-                          t_end_s=1.2, noise_seed=k, name=f"run{k}")
-        r.setup = ps.setup
-        runs.append(r)
-    ds = [problem.run_data(r, run_params(r, None)) for r in runs]
-    prob = problem.build(ds, ["timers", "aero"], intervals_per_s=10, start_refine_s=0.0)
-    sharp = problem.sharpness_vector(model.Sharpness())
-    z = 0.05 * np.sin(np.arange(prob.n_z))  # somewhere off the prior
-    return prob, sharp, z
+from tuner.identify import polish, run_pool
 
 
 def test_workers_give_this_process_figures(joint):
@@ -43,6 +22,7 @@ def test_workers_give_this_process_figures(joint):
         R2, w2, xs2, trajs2 = polish.simulate(prob, z, sharp)
         J2 = polish.simulated_jacobian(prob, z, sharp, trajs2)
         assert all(t is None for t in trajs2)  # the trajectories stay with the workers
+        assert pool.alive == [True, True] and not pool.errors  # and the workers did it all
     assert "run_pool" not in prob.extras
     assert not any(p.is_alive() for p in pool.procs)
     np.testing.assert_allclose(R2, R, rtol=0, atol=1e-12)

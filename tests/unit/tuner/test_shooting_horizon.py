@@ -7,28 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import model
 from tuner.identify import polish, problem, run_pool, shooting
-from tuner.identify.fit import run_params
-from tuner.identify.synthetic import synthetic_run
-
-
-@pytest.fixture(scope="module")
-def joint():
-    """Two short runs with their own timers and a shared drag, off the prior."""
-    ps = model.ParameterSet.load()
-    runs = []
-    for k in range(2):
-        fire = [round(t + 0.01 * k, 3) for t in ps.setup["timers"]["fire_s"]]
-        r = synthetic_run(ps.set("car.aero.drag_coefficient", 0.72).set("timers.fire_s", fire),
-                          t_end_s=1.2, noise_seed=k, name=f"run{k}")
-        r.setup = ps.setup
-        runs.append(r)
-    ds = [problem.run_data(r, run_params(r, None)) for r in runs]
-    prob = problem.build(ds, ["timers", "aero"], intervals_per_s=10, start_refine_s=0.0)
-    sharp = problem.sharpness_vector(model.Sharpness())
-    z = 0.05 * np.sin(np.arange(prob.n_z))
-    return prob, sharp, z
 
 
 def test_the_horizon_holds_every_weighed_row(joint):
