@@ -208,8 +208,8 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Run ``r`` simulated at ``z``: (its data residual rows, its scaled states at the mesh
     points, at its samples, on its whole output grid); None when the simulation fails. With
-    ``n_keep``, only to its ``n_keep``-th sample: the rows of later samples are zero, the
-    later mesh states NaN, and the states at the samples and on the grid end there."""
+    ``n_keep``, only over its first ``n_keep`` samples: the rows of later samples are zero,
+    the later mesh states NaN, and the states at the samples and on the grid end there."""
     rn, full = prob.runs[r], _run_sim(prob, r, z)
     sim = _cut_sim(prob, r, full, n_keep)
     p = prob.p_of(z, r, sharp)

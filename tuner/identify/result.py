@@ -266,9 +266,6 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
     prior = prob.prior_values()
     values = np.array([f.value(zz, p0) for f, zz, p0 in zip(prob.free, z, prior, strict=True)])
     prior_vals = np.array([f.value(0.0, p0) for f, p0 in zip(prob.free, prior, strict=True)])
-    sd_z = cov.sd_z if cov is not None else np.full(prob.n_z, np.nan)
-    stderr = np.array([f.stderr(zz, s, p0) for f, zz, s, p0 in
-                       zip(prob.free, z, sd_z, prior, strict=True)])
     prior_sd = np.array([f.stderr(0.0, f.prior_sd, p0) for f, p0 in
                          zip(prob.free, prior, strict=True)])
     runs = []
@@ -305,21 +302,22 @@ def make_result(prob: Problem, sol: Solution, cov: Covariance | None, wall_s: fl
                            dict(zip(d.channels, map(float, d.sigma), strict=True))))
     warnings = misfit_warnings(runs)
     names = [f.name for f in prob.free]
+    prior_sd_z = np.array([f.prior_sd for f in prob.free])
     if cov is not None:
         rel = {r.name: timers_seen.release_times_s(r.fitted["time_s"],
                                                    r.fitted["fingers_free"]) for r in runs}
         rel[None] = next(iter(rel.values()), [])
         flow = _timer_flows(prob, names, values, runs)
         gs = timers_seen.groups(names, values, cov.cov_z * TIMER_SCALE_S**2, rel, flow)
-        wide = timers_seen.widen_unseen(cov.cov_z, gs, np.array([f.prior_sd for f in prob.free]))
+        wide = timers_seen.widen_unseen(cov.cov_z, gs, prior_sd_z)
         if wide is not cov.cov_z:
             cov = Covariance(wide, cov.info_data, cov.J_z, cov.channels)
-            sd_z = cov.sd_z
-            stderr = np.array([f.stderr(zz, s, p0) for f, zz, s, p0 in
-                               zip(prob.free, z, sd_z, prior, strict=True)])
+    sd_z = cov.sd_z if cov is not None else np.full(prob.n_z, np.nan)
+    stderr = np.array([f.stderr(zz, s, p0) for f, zz, s, p0 in
+                       zip(prob.free, z, sd_z, prior, strict=True)])
     corr = cov.corr if cov is not None else np.full((prob.n_z, prob.n_z), np.nan)
     if cov is not None:
-        weak, sing, pairs = inseparable(cov, names, np.array([f.prior_sd for f in prob.free]))
+        weak, sing, pairs = inseparable(cov, names, prior_sd_z)
         if sing:
             warnings.append("the data cannot separate (near-singular directions): "
                             + ", ".join(sing))

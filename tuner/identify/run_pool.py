@@ -156,7 +156,7 @@ class RunPool:
 
     def simulate(self, z: np.ndarray, sharp: np.ndarray, keep: list[int | None]) -> list:
         """Per run (data rows, mesh states, sample states, None), or None where it failed;
-        run r to its ``keep[r]``-th sample (None: to its end)."""
+        run r over its first ``keep[r]`` samples (None: to its end)."""
         parts = self._ask(("sim", np.asarray(z, float), np.asarray(sharp, float), keep))
         return [None if p is None else (*p, None) for p in parts]
 
