@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from . import jit_cache, topfuel
+from . import hoist, jit_cache, topfuel
 from .columns import Columns
 from .errors import SimulationError
 from .layout import Layout, Sharpness, build
@@ -63,19 +63,22 @@ ENERGY_SCALE = 1e6
 
 @dataclass(eq=False)
 class _Runner:
-    """An integrator over a fixed output grid and the mapped output function (cached)."""
+    """An integrator over a fixed output grid and the mapped output function (cached); the
+    integrator's parameters are ``lift(p)`` (``_smooth_functions``)."""
 
     integrator: ca.Function
     outputs: ca.Function
     grid: np.ndarray
+    lift: ca.Function
 
 
 @lru_cache(maxsize=32)
 def _smooth_runner(model: topfuel.TopFuel, np_: int, grid: tuple, rtol: float, atol: float,
                    jit: bool, energy: bool = True) -> _Runner:
-    dae, yfun = _smooth_functions(model, np_, jit, energy)
+    dae, yfun, lift = _smooth_functions(model, np_, jit, energy)
     integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]), _cvodes_opts(rtol, atol))
-    return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid))
+    return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid),
+                   lift)
 
 
 # BDF orders up to 3 at the default tolerances: the smooth releases and steps (fingers,
@@ -94,10 +97,12 @@ def _cvodes_opts(rtol: float, atol: float) -> dict:
 
 @lru_cache(maxsize=16)
 def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool, energy: bool = True
-                      ) -> tuple[ca.Function, ca.Function]:
-    """The DAE (scaled states; with ``energy``, the energy quadratures) and the output
-    function ``y(x, p, t)``; with ``jit``, compiled (model/jit_cache.py: once per machine),
-    else interpreted. Without a compiler: interpreted, with one warning."""
+                      ) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The DAE (scaled states; with ``energy``, the energy quadratures), the output function
+    ``y(x, p, t)`` and ``lift``: p -> the DAE's parameters, p with its parameter-only
+    subexpressions (model/hoist.py: a 4.5 s run evaluates the right-hand side about 3000
+    times, these once). With ``jit``, compiled (model/jit_cache.py: once per machine), else
+    interpreted. Without a compiler: interpreted, with one warning."""
     xs = ca.SX.sym("xs", model.nx)
     p = ca.SX.sym("p", np_)
     t = ca.SX.sym("t")
@@ -109,20 +114,23 @@ def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool, energy: bool 
         ode, quad = ca.cse([model.f(x, p, t) / STATE_SCALE, model.q(x, p, t) / ENERGY_SCALE])
     else:
         ode, quad = ca.cse(model.f(x, p, t) / STATE_SCALE), none
-    dae = ca.Function("dae", [t, xs, none, p, none], [ode, none, quad, none], ca.dyn_in(),
+    (ode, quad), pe, pe_of_p = hoist.lift([ode, quad], p)
+    dae = ca.Function("dae", [t, xs, none, pe, none], [ode, none, quad, none], ca.dyn_in(),
                       ca.dyn_out())
+    lift = ca.Function("lift", [p], [pe_of_p])
     xo = ca.SX.sym("x", model.nx)
     yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)])
     if not jit:
-        return dae, yfun
+        return dae, yfun, lift
     try:
-        dae_c, y_c = jit_cache.load([dae, yfun], lambda: [*_cvodes_functions(dae), yfun],
-                                    tag="cvodes", check=_cvodes_probe)
+        dae_c, y_c, lift_c = jit_cache.load(
+            [dae, yfun, lift], lambda: [*_cvodes_functions(dae), yfun, lift], tag="cvodes",
+            check=_cvodes_probe)
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, running interpreted: {exc}", RuntimeWarning,
                       stacklevel=5)
-        return dae, yfun
-    return dae_c, y_c
+        return dae, yfun, lift
+    return dae_c, y_c, lift_c
 
 
 def _cvodes_functions(dae: ca.Function) -> list[ca.Function]:
@@ -204,7 +212,7 @@ def _run_smooth(model, lay, p, t_end, rate_hz, rtol, atol, jit, energy=True):
     run = _smooth_runner(model, lay.size, tuple(grid), rtol, atol, jit, energy)
     x0 = np.asarray(model.x0(p)).ravel()
     try:
-        res = run.integrator(x0=x0 / STATE_SCALE, p=p)
+        res = run.integrator(x0=x0 / STATE_SCALE, p=run.lift(p))
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed: {str(exc).splitlines()[-1]}") from None
     xs = np.hstack([x0[:, None], np.asarray(res["xf"]) * STATE_SCALE[:, None]])

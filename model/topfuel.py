@@ -112,9 +112,7 @@ def _physics(x, prm, t, struct, ops, latch=None, timer_flags=None):
     x_c = cannon.bearing_position_m(v_out, x_c0, prm["car.cannon.chamber_area_m2"])
 
     # fingers (eqs 1-12): status by sigmoid (smooth) or one-way latch (switched)
-    th_bear = fingers.bearing_angle_rad(x_c, fp["L_e_m"])
-    th_free = fingers.plate_angle_rad(fp["theta_r_rad"], wear, fp["y_f_m"])
-    margin = th_bear - th_free
+    margin = fingers.release_margin_rad(x_c, wear, fp)
     if ops.smooth:
         # half released at the switched model's release point (margin 0), over +- one width:
         # symmetric, so the smooth clamp arrives on average when the switched one does (a

@@ -25,7 +25,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from model import jit_cache
+from model import hoist, jit_cache
 from tuner import interrupt
 
 from .problem import TIMER_GAP_S, TIMER_SCALE_S, Problem
@@ -46,7 +46,8 @@ BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or
 
 @dataclass
 class _RunSim:
-    dae: ca.Function  # the scaled ODE (``_scaled_dae``)
+    dae: ca.Function  # the scaled ODE (``_scaled_dae``) of lift([p; S])
+    lift: ca.Function
     name: str
     grid: np.ndarray  # output times, grid[0] = 0 (the hit)
     mesh_idx: np.ndarray  # grid positions of the mesh's state columns
@@ -109,25 +110,29 @@ class Polish:
 
 
 @lru_cache(maxsize=16)
-def _scaled_dae(m, n_p: int) -> ca.Function:
-    """The scaled ODE f(xs * S, p, t) / S for CVODES, with the scales S appended to p: it
-    holds no run's numbers, so one library serves every run; compiled once per machine with
-    what CVODES derives from it (model/jit_cache.py), interpreted where no compiler works."""
+def _scaled_dae(m, n_p: int) -> tuple[ca.Function, ca.Function]:
+    """The scaled ODE f(xs * S, p, t) / S for CVODES and ``lift``: [p; S] -> its parameters
+    (the scales S appended to p, with the parameter-only subexpressions, model/hoist.py):
+    they hold no run's numbers, so one library serves every run; compiled once per machine
+    with what CVODES derives from the ODE (model/jit_cache.py), interpreted where no compiler
+    works."""
     from model.simulate import _cvodes_functions, _cvodes_probe
 
     xs, pa, t = ca.SX.sym("xs", m.nx), ca.SX.sym("p", n_p + m.nx), ca.SX.sym("t")
-    S = pa[n_p:]
+    (ode,), pe, pe_of_pa = hoist.lift([ca.cse(m.f(xs * pa[n_p:], pa[:n_p], t) / pa[n_p:])],
+                                      pa)
     none = ca.SX(0, 1)
-    dae = ca.Function("dae", [t, xs, none, pa, none],
-                      [m.f(xs * S, pa[:n_p], t) / S, none, none, none], ca.dyn_in(),
+    dae = ca.Function("dae", [t, xs, none, pe, none], [ode, none, none, none], ca.dyn_in(),
                       ca.dyn_out())
+    lift = ca.Function("lift", [pa], [pe_of_pa])
     try:
-        return jit_cache.load([dae], lambda: _cvodes_functions(dae), tag="cvodes",
-                              check=_cvodes_probe)[0]
+        dae_c, lift_c = jit_cache.load([dae, lift], lambda: [*_cvodes_functions(dae), lift],
+                                       tag="cvodes", check=_cvodes_probe)
+        return dae_c, lift_c
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, the fit's simulations interpreted: {exc}",
                       RuntimeWarning, stacklevel=2)
-        return dae
+        return dae, lift
 
 
 def _run_sim(prob: Problem, r: int, z: np.ndarray) -> _RunSim:
@@ -147,7 +152,7 @@ def _run_sim(prob: Problem, r: int, z: np.ndarray) -> _RunSim:
     fine = np.arange(0.0, tm[-1], SENS_STEP_S)
     grid = np.unique(np.round(np.concatenate([[0.0], fine, tm, ts]), 10))
     pos = {v: k for k, v in enumerate(grid)}
-    cache[r] = _RunSim(_scaled_dae(rn.m, len(rn.p_base)), f"polish_{rn.data.name}", grid,
+    cache[r] = _RunSim(*_scaled_dae(rn.m, len(rn.p_base)), f"polish_{rn.data.name}", grid,
                        np.array([pos[v] for v in tm]), np.array([pos[v] for v in ts]))
     return cache[r]
 
@@ -162,7 +167,7 @@ def _cut_sim(prob: Problem, r: int, sim: _RunSim, n_keep: int | None) -> _RunSim
     cuts = prob.extras.setdefault("polish_cut_sims", {})
     if (r, n_keep) not in cuts:
         grid = sim.grid[: max(int(sim.samp_idx[max(n_keep, 1) - 1]), 1) + 1]
-        cuts[(r, n_keep)] = _RunSim(sim.dae, f"{sim.name}_{n_keep}", grid,
+        cuts[(r, n_keep)] = _RunSim(sim.dae, sim.lift, f"{sim.name}_{n_keep}", grid,
                                     sim.mesh_idx[sim.mesh_idx < len(grid)],
                                     sim.samp_idx[:n_keep])
     return cuts[(r, n_keep)]
@@ -215,7 +220,7 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
     p = prob.p_of(z, r, sharp)
     x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
     try:
-        X = np.asarray(sim.integ(x0=x0, p=np.concatenate([p, rn.x_scale]))["xf"])
+        X = np.asarray(sim.integ(x0=x0, p=sim.lift(np.concatenate([p, rn.x_scale])))["xf"])
     except RuntimeError as exc:
         interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
         return None
@@ -295,29 +300,35 @@ class _Buffered:
 
 
 @lru_cache(maxsize=16)
-def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> ca.Function:
+def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> tuple[ca.Function, ca.Function]:
     """(df/dxs, df/dp[targets]) of the scaled ODE f(xs * S, p, t) / S as a function of
-    (xs, p, t, S): it holds no run's numbers, so one library serves every run and every fit
-    freeing the same entries of p; compiled once per machine (model/jit_cache.py), and
-    interpreted, with one warning, where no compiler works."""
+    (xs, lift([p; S]), t), and ``lift`` (the parameter-only subexpressions, model/hoist.py):
+    they hold no run's numbers, so one library serves every run and every fit freeing the
+    same entries of p; compiled once per machine (model/jit_cache.py), and interpreted, with
+    one warning, where no compiler works."""
     xs, p = ca.SX.sym("xs", m.nx), ca.SX.sym("p", n_p)
     t, S = ca.SX.sym("t"), ca.SX.sym("S", m.nx)
     f = m.f(xs * S, p, t) / S
     pt = ca.vertcat(*[p[i] for i in targets])
-    fun = ca.Function("sens_fj", [xs, p, t, S], [ca.jacobian(f, xs), ca.jacobian(f, pt)])
+    pa = ca.vertcat(p, S)
+    (jx, jp), pe, pe_of_pa = hoist.lift(ca.cse([ca.jacobian(f, xs), ca.jacobian(f, pt)]), pa)
+    fun = ca.Function("sens_fj", [xs, pe, t], [jx, jp])
+    lift = ca.Function("sens_lift", [pa], [pe_of_pa])
     try:
-        return jit_cache.load([fun], tag="sensitivity")[0]
+        fun_c, lift_c = jit_cache.load([fun, lift], tag="sensitivity")
+        return fun_c, lift_c
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, sensitivities interpreted: {exc}",
                       RuntimeWarning, stacklevel=2)
-        return fun
+        return fun, lift
 
 
 @dataclass
 class _RunSens:
     """The derivative functions of one run's sensitivity equations."""
 
-    fj: _Buffered  # (xs, p, t, S) over the grid -> (n, nx, nx), (n, nx, n_targets)
+    fj: _Buffered  # (xs, lift([p; S]), t) over the grid -> (n, nx, nx), (n, nx, n_targets)
+    fj_lift: ca.Function
     yj: _Buffered  # (xs, z, sharp, t) over the samples -> (n, ny, nx), (n, ny, n_active),
     #                and (n, ny, 1): dy/dt along the trajectory (for the hit offset)
     x0j: _Buffered  # (z, sharp) -> (1, nx, n_active)
@@ -347,7 +358,7 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         M_lin = rn.M_lin.toarray()[:, act]
         M_log = rn.M_log.toarray()[:, act]
         targets = np.flatnonzero(np.any(M_lin != 0.0, axis=1) | np.any(M_log != 0.0, axis=1))
-        fj = _model_jacobian(m, len(rn.p_base), tuple(int(i) for i in targets))
+        fj, fj_lift = _model_jacobian(m, len(rn.p_base), tuple(int(i) for i in targets))
         zs, shs, p_sx = _p_sx(rn, prob.n_z, ns)
         za = zs[[int(k) for k in act]]
         xs, t = ca.SX.sym("xs", m.nx), ca.SX.sym("t")
@@ -360,8 +371,8 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
         once = [False, True, True, False]  # z and sharpness: not mapped
         cache[(r, n_samples)] = n_grid, _RunSens(
-            _Buffered(fj.map(n_grid, [False, True, False, True], [False, False]),
-                      [(n_grid, nx, nx), (n_grid, nx, nt)], fj),
+            _Buffered(fj.map(n_grid, [False, True, False], [False, False]),
+                      [(n_grid, nx, nx), (n_grid, nx, nt)], fj), fj_lift,
             _Buffered(yj.map(n_samples, once, [False, False, False]),
                       [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)], yj),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
@@ -404,7 +415,8 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     cols = np.flatnonzero(np.any(Ba != 0.0, axis=0))  # the directions that move this run
     Ba = Ba[:, cols]
     n = len(sim.grid)
-    fns.fj.evaluate(X, prob.p_of(z, r, sharp), sim.grid, rn.x_scale)
+    p = prob.p_of(z, r, sharp)
+    fns.fj.evaluate(X, fns.fj_lift(np.concatenate([p, rn.x_scale])), sim.grid)
     M = fns.dp_dz(z) @ Ba
     eye = np.eye(nx)
     Sk = fns.x0j(z, sharp)[0][0] @ Ba
