@@ -27,12 +27,14 @@ one batched Jacobian and a batch of 7 x 7 eigenvalue problems, a few millisecond
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from . import hoist, jit_cache
 from .simulate import Simulation, simulate
 from .topfuel import STATES
 from .topfuel import build as build_model
@@ -63,22 +65,32 @@ def states_of(sim: Simulation) -> np.ndarray:
 
 
 @lru_cache(maxsize=4)
-def _point_jacobian(f: ca.Function) -> ca.Function:
-    """df/dx restricted to the vibrating states at one instant, built once per model: the
-    symbolic Jacobian is the dear part (a sweep's runs differ in their number of slipping
-    instants, and a map built per count rebuilt it for 64 of 150 trials, 4 ms each)."""
+def _point_jacobian(f: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """df/dx restricted to the vibrating states at one instant, as a function of
+    (x, lift(p), t), and ``lift`` (its parameter-only part, model/hoist.py); built once per
+    model (a sweep's runs differ in their number of slipping instants, and a map built per
+    count rebuilt it for 64 of 150 trials, 4 ms each) and compiled once per machine
+    (model/jit_cache.py: 250 instants take 0.6 ms against 8 ms interpreted)."""
     x = ca.SX.sym("x", f.size1_in(0))
     p = ca.SX.sym("p", f.size1_in(1))
     t = ca.SX.sym("t")
     keep = list(VIBRATING)
     J = ca.reshape(ca.jacobian(f(x, p, t)[keep], x)[:, keep], -1, 1)
-    return ca.Function("shake_jac", [x, p, t], [J])
+    (J,), pe, pe_of_p = hoist.lift([ca.cse(J)], p)
+    jac = ca.Function("shake_jac", [x, pe, t], [J])
+    lift = ca.Function("shake_lift", [p], [pe_of_p])
+    try:
+        return jit_cache.load([jac], tag="shake")[0], lift
+    except jit_cache.JitError as exc:
+        warnings.warn(f"JIT compilation failed, the shake margin interpreted: {exc}",
+                      RuntimeWarning, stacklevel=4)
+        return jac, lift
 
 
 @lru_cache(maxsize=8)
 def _reduced_jacobian(f: ca.Function, n: int) -> ca.Function:
-    """The vibrating states' Jacobian mapped over n instants."""
-    return _point_jacobian(f).map(n, [False, True, False], [False])
+    """The vibrating states' Jacobian mapped over n instants, of (X, lift(p), t)."""
+    return _point_jacobian(f)[0].map(n, [False, True, False], [False])
 
 
 def _least_damping(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +118,8 @@ def shake_margin_of(sim: Simulation, every: int = 1) -> ShakeMargin:
         return ShakeMargin(float("inf"), float("nan"), float("nan"), t[:0], t[:0], t[:0])
     X = states_of(sim)[:, idx]
     n = len(VIBRATING)
-    J = np.asarray(_reduced_jacobian(model.f, len(idx))(X, sim.p, t[idx][None, :]))
+    pe = _point_jacobian(model.f)[1](sim.p)
+    J = np.asarray(_reduced_jacobian(model.f, len(idx))(X, pe, t[idx][None, :]))
     A = J.T.reshape(len(idx), n, n).transpose(0, 2, 1)  # column-major reshape per instant
     zeta, f_hz = _least_damping(A)
     k = int(np.argmin(zeta))

@@ -101,8 +101,9 @@ def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool, energy: bool 
     """The DAE (scaled states; with ``energy``, the energy quadratures), the output function
     ``y(x, p, t)`` and ``lift``: p -> the DAE's parameters, p with its parameter-only
     subexpressions (model/hoist.py: a 4.5 s run evaluates the right-hand side about 3000
-    times, these once). With ``jit``, compiled (model/jit_cache.py: once per machine), else
-    interpreted. Without a compiler: interpreted, with one warning."""
+    times, these once). With ``jit``, the DAE and the outputs compiled (model/jit_cache.py:
+    once per machine), else interpreted. Without a compiler: interpreted, with one
+    warning."""
     xs = ca.SX.sym("xs", model.nx)
     p = ca.SX.sym("p", np_)
     t = ca.SX.sym("t")
@@ -120,17 +121,16 @@ def _smooth_functions(model: topfuel.TopFuel, np_: int, jit: bool, energy: bool 
     lift = ca.Function("lift", [p], [pe_of_p])
     xo = ca.SX.sym("x", model.nx)
     yfun = ca.Function("y", [xo, p, t], [model.y(xo, p, t)])
-    if not jit:
+    if not jit:  # lift stays interpreted: once a run, 0.05 ms, where gcc takes 6 s over it
         return dae, yfun, lift
     try:
-        dae_c, y_c, lift_c = jit_cache.load(
-            [dae, yfun, lift], lambda: [*_cvodes_functions(dae), yfun, lift], tag="cvodes",
-            check=_cvodes_probe)
+        dae_c, y_c = jit_cache.load([dae, yfun], lambda: [*_cvodes_functions(dae), yfun],
+                                    tag="cvodes", check=_cvodes_probe)
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, running interpreted: {exc}", RuntimeWarning,
                       stacklevel=5)
         return dae, yfun, lift
-    return dae_c, y_c, lift_c
+    return dae_c, y_c, lift
 
 
 def _cvodes_functions(dae: ca.Function) -> list[ca.Function]:

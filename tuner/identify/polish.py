@@ -125,10 +125,9 @@ def _scaled_dae(m, n_p: int) -> tuple[ca.Function, ca.Function]:
     dae = ca.Function("dae", [t, xs, none, pe, none], [ode, none, none, none], ca.dyn_in(),
                       ca.dyn_out())
     lift = ca.Function("lift", [pa], [pe_of_pa])
-    try:
-        dae_c, lift_c = jit_cache.load([dae, lift], lambda: [*_cvodes_functions(dae), lift],
-                                       tag="cvodes", check=_cvodes_probe)
-        return dae_c, lift_c
+    try:  # lift interpreted: once a simulation (model/simulate.py, _smooth_functions)
+        return jit_cache.load([dae], lambda: _cvodes_functions(dae), tag="cvodes",
+                              check=_cvodes_probe)[0], lift
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, the fit's simulations interpreted: {exc}",
                       RuntimeWarning, stacklevel=2)
@@ -314,9 +313,8 @@ def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> tuple[ca.Function,
     (jx, jp), pe, pe_of_pa = hoist.lift(ca.cse([ca.jacobian(f, xs), ca.jacobian(f, pt)]), pa)
     fun = ca.Function("sens_fj", [xs, pe, t], [jx, jp])
     lift = ca.Function("sens_lift", [pa], [pe_of_pa])
-    try:
-        fun_c, lift_c = jit_cache.load([fun, lift], tag="sensitivity")
-        return fun_c, lift_c
+    try:  # lift interpreted: once a Jacobian
+        return jit_cache.load([fun], tag="sensitivity")[0], lift
     except jit_cache.JitError as exc:
         warnings.warn(f"JIT compilation failed, sensitivities interpreted: {exc}",
                       RuntimeWarning, stacklevel=2)
