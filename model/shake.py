@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from . import hoist, jit_cache
+from .buffered import Buffered
 from .simulate import Simulation, simulate
 from .topfuel import STATES
 from .topfuel import build as build_model
@@ -88,9 +89,9 @@ def _point_jacobian(f: ca.Function) -> tuple[ca.Function, ca.Function]:
 
 
 @lru_cache(maxsize=8)
-def _reduced_jacobian(f: ca.Function, n: int) -> ca.Function:
+def _reduced_jacobian(f: ca.Function, n: int) -> Buffered:
     """The vibrating states' Jacobian mapped over n instants, of (X, lift(p), t)."""
-    return _point_jacobian(f)[0].map(n, [False, True, False], [False])
+    return Buffered(_point_jacobian(f)[0].map(n, [False, True, False], [False]))
 
 
 def _least_damping(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +119,9 @@ def shake_margin_of(sim: Simulation, every: int = 1) -> ShakeMargin:
         return ShakeMargin(float("inf"), float("nan"), float("nan"), t[:0], t[:0], t[:0])
     X = states_of(sim)[:, idx]
     n = len(VIBRATING)
-    pe = _point_jacobian(model.f)[1](sim.p)
-    J = np.asarray(_reduced_jacobian(model.f, len(idx))(X, pe, t[idx][None, :]))
+    jac = _reduced_jacobian(model.f, len(idx))
+    jac.evaluate(X, _point_jacobian(model.f)[1](sim.p), t[idx])
+    J = jac.out(0)
     A = J.T.reshape(len(idx), n, n).transpose(0, 2, 1)  # column-major reshape per instant
     zeta, f_hz = _least_damping(A)
     k = int(np.argmin(zeta))

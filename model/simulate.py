@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from . import hoist, jit_cache, topfuel
+from .buffered import Buffered
 from .columns import Columns
 from .errors import SimulationError
 from .layout import Layout, Sharpness, build
@@ -63,13 +64,14 @@ ENERGY_SCALE = 1e6
 
 @dataclass(eq=False)
 class _Runner:
-    """An integrator over a fixed output grid and the mapped output function (cached); the
-    integrator's parameters are ``lift(p)`` (``_smooth_functions``)."""
+    """An integrator over a fixed output grid and the mapped output function (cached), both
+    evaluated into numpy buffers (model/buffered.py: 2-3 ms a run less than through DMs);
+    the integrator's parameters are ``lift(p)`` (``_smooth_functions``)."""
 
-    integrator: ca.Function
-    outputs: ca.Function
+    integrator: Buffered
+    outputs: Buffered
     grid: np.ndarray
-    lift: ca.Function
+    lift: Buffered
 
 
 @lru_cache(maxsize=32)
@@ -77,8 +79,9 @@ def _smooth_runner(model: topfuel.TopFuel, np_: int, grid: tuple, rtol: float, a
                    jit: bool, energy: bool = True) -> _Runner:
     dae, yfun, lift = _smooth_functions(model, np_, jit, energy)
     integ = ca.integrator("run", "cvodes", dae, 0.0, list(grid[1:]), _cvodes_opts(rtol, atol))
-    return _Runner(integ, yfun.map(len(grid), [False, True, False], [False]), np.asarray(grid),
-                   lift)
+    return _Runner(Buffered(integ), Buffered(yfun.map(len(grid), [False, True, False],
+                                                      [False])),
+                   np.asarray(grid), Buffered(lift))
 
 
 # BDF orders up to 3 at the default tolerances: the smooth releases and steps (fingers,
@@ -211,15 +214,16 @@ def _run_smooth(model, lay, p, t_end, rate_hz, rtol, atol, jit, energy=True):
     grid = _grid(t_end, rate_hz)
     run = _smooth_runner(model, lay.size, tuple(grid), rtol, atol, jit, energy)
     x0 = np.asarray(model.x0(p)).ravel()
+    run.lift.evaluate(p)
     try:
-        res = run.integrator(x0=x0 / STATE_SCALE, p=run.lift(p))
+        run.integrator.evaluate(x0=x0 / STATE_SCALE, p=run.lift.outs[0])
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed: {str(exc).splitlines()[-1]}") from None
-    xs = np.hstack([x0[:, None], np.asarray(res["xf"]) * STATE_SCALE[:, None]])
-    qs = (np.hstack([np.zeros((len(topfuel.ENERGY), 1)), np.asarray(res["qf"]) * ENERGY_SCALE])
-          if energy else None)
-    ys = run.outputs(xs, p, grid[None, :])
-    return _frame(model, ys, grid, xs, qs)
+    xs = np.hstack([x0[:, None], run.integrator.out("xf") * STATE_SCALE[:, None]])
+    qs = (np.hstack([np.zeros((len(topfuel.ENERGY), 1)),
+                     run.integrator.out("qf") * ENERGY_SCALE]) if energy else None)
+    run.outputs.evaluate(xs, p, grid)
+    return _frame(model, run.outputs.out(0), grid, xs, qs)
 
 
 @lru_cache(maxsize=8)

@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from model import hoist, jit_cache
+from model.buffered import Buffered
 from tuner import interrupt
 
 from .problem import TIMER_GAP_S, TIMER_SCALE_S, Problem
@@ -52,16 +53,17 @@ class _RunSim:
     grid: np.ndarray  # output times, grid[0] = 0 (the hit)
     mesh_idx: np.ndarray  # grid positions of the mesh's state columns
     samp_idx: np.ndarray  # grid positions of the sample times
-    _integ: ca.Function | None = None
+    _integ: Buffered | None = None
 
     @property
-    def integ(self) -> ca.Function:
-        """Scaled x0, p -> scaled states on grid[1:]; built when first asked for."""
+    def integ(self) -> Buffered:
+        """Scaled x0, p -> scaled states on grid[1:] (into numpy buffers, model/buffered.py);
+        built when first asked for."""
         if self._integ is None:
-            self._integ = ca.integrator(self.name, "cvodes", self.dae, 0.0,
-                                        list(self.grid[1:]),
-                                        {"reltol": SIM_RTOL, "abstol": SIM_ATOL,
-                                         "max_num_steps": 200000})
+            self._integ = Buffered(ca.integrator(self.name, "cvodes", self.dae, 0.0,
+                                                 list(self.grid[1:]),
+                                                 {"reltol": SIM_RTOL, "abstol": SIM_ATOL,
+                                                  "max_num_steps": 200000}))
         return self._integ
 
 
@@ -219,7 +221,8 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
     p = prob.p_of(z, r, sharp)
     x0 = np.asarray(rn.m.x0(p)).ravel() / rn.x_scale
     try:
-        X = np.asarray(sim.integ(x0=x0, p=sim.lift(np.concatenate([p, rn.x_scale])))["xf"])
+        sim.integ.evaluate(x0=x0, p=sim.lift(np.concatenate([p, rn.x_scale])))
+        X = sim.integ.out("xf")
     except RuntimeError as exc:
         interrupt.reraise_if_interrupted(exc)  # CVODES stopped by Ctrl-C
         return None
@@ -247,24 +250,17 @@ def _active_columns(prob: Problem, r: int) -> np.ndarray:
                     dtype=np.int64)
 
 
-class _Buffered:
-    """A CasADi function evaluated into preallocated numpy arrays (``Function.buffer``):
-    the outputs' nonzeros scattered into dense arrays by cached indices, without the DM
-    conversions that cost more than the evaluation itself (0.47 s against 0.28 s per run)."""
+class _Buffered(Buffered):
+    """A mapped function's outputs read as (copies, rows, cols) arrays through its buffers
+    (model/buffered.py: without the DM conversions that cost more than the evaluation
+    itself, 0.47 s against 0.28 s per run)."""
 
     def __init__(self, f: ca.Function, blocks: list[tuple[int, int, int]],
                  base: ca.Function | None = None):
         """``blocks[i]`` = (n, rows, cols): output i is ``rows x (n * cols)`` (``base``, a
         function of ``rows x cols`` outputs, mapped ``n`` times: ``f``), returned as an
         ``(n, rows, cols)`` array."""
-        self.f = f
-        self.buf, self.ev = f.buffer()
-        self.ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
-        self.outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
-        for i, a in enumerate(self.ins):
-            self.buf.set_arg(i, a)
-        for i, a in enumerate(self.outs):
-            self.buf.set_res(i, a)
+        super().__init__(f)
         # each copy's nonzeros: the first copy's pattern (base's, in the same column-major
         # order), shifted; read from base, not from the n copies (n x nnz triplets)
         self.shapes, self.first = [], []
@@ -279,12 +275,6 @@ class _Buffered:
     def __call__(self, *args) -> list[np.ndarray]:
         self.evaluate(*args)
         return [self.dense(i, 0, shape[0]) for i, shape in enumerate(self.shapes)]
-
-    def evaluate(self, *args) -> None:
-        """Evaluate at ``args``; the outputs then come by ``dense``."""
-        for a, v in zip(self.ins, args, strict=True):
-            a[:] = np.ravel(np.asarray(v, float), order="F")
-        self.ev()
 
     def dense(self, i: int, a: int, b: int) -> np.ndarray:
         """Copies ``a:b`` of output ``i`` (a mapped output holds each copy's nonzeros in
