@@ -27,7 +27,6 @@ one batched Jacobian and a batch of 7 x 7 eigenvalue problems, a few millisecond
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -82,10 +81,8 @@ def _point_jacobian(f: ca.Function) -> tuple[ca.Function, ca.Function]:
     lift = ca.Function("shake_lift", [p], [pe_of_p])
     try:
         return jit_cache.load([jac], tag="shake")[0], lift
-    except jit_cache.JitError as exc:
-        warnings.warn(f"JIT compilation failed, the shake margin interpreted: {exc}",
-                      RuntimeWarning, stacklevel=4)
-        return jac, lift
+    except jit_cache.JitError:  # interpreted, the same numbers; no second warning: the
+        return jac, lift  # run it examines said so when it was simulated (simulate.py)
 
 
 @lru_cache(maxsize=8)

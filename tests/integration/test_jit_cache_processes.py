@@ -35,8 +35,9 @@ with warnings.catch_warnings(record=True) as caught:
     sim = model.simulate(ps, jit=True)
     first = time.perf_counter() - t0
     model.simulate(ps, t_end_s=2.0, jit=True)  # another grid: another integrator
+    margin = sim.metrics()["shake_margin"]  # its Jacobian: the other entry
 digest = lambda s: hashlib.sha256(s.data.to_numpy().tobytes()).hexdigest()
-out = {"compiles": len(calls), "first_s": first, "digest": digest(sim),
+out = {"compiles": len(calls), "first_s": first, "digest": digest(sim), "margin": margin,
        "warnings": [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]}
 if "--interpreted" in sys.argv:
     out["interpreted"] = digest(model.simulate(ps, jit=False))
@@ -67,11 +68,12 @@ def home(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def cold(tmp_path_factory, home) -> tuple[Path, dict]:
-    """A first process on an empty cache: it compiles, once for both grids."""
+    """A first process on an empty cache: it compiles the run, once for both grids, and the
+    shake margin's Jacobian."""
     cache = tmp_path_factory.mktemp("jit")
     res = run_child(cache, home)
-    assert res["compiles"] == 1 and not res["warnings"]
-    assert len(list(cache.glob("*.so"))) == 1 and len(list(cache.glob("*.json"))) == 1
+    assert res["compiles"] == 2 and not res["warnings"]
+    assert len(list(cache.glob("*.so"))) == 2 and len(list(cache.glob("*.json"))) == 2
     assert not list(cache.glob(".build-*"))
     return cache, res
 
@@ -95,7 +97,7 @@ def test_second_process_loads_the_entry(cold, home):
     before = listing(cache)
     res = run_child(cache, home)
     assert res["compiles"] == 0 and not res["warnings"]
-    assert res["digest"] == first["digest"]
+    assert res["digest"] == first["digest"] and res["margin"] == first["margin"]
     assert listing(cache) == before  # the same files, untouched
     assert res["first_s"] < first["first_s"] / 3  # loading, not compiling
     cli = subprocess.run([sys.executable, "-m", "tuner.cli", "simulate", "--json"], cwd=ROOT,
@@ -109,12 +111,12 @@ def test_second_process_loads_the_entry(cold, home):
 def test_corrupt_entry_is_rebuilt(cold, home, tmp_path):
     cache = tmp_path / "jit"
     shutil.copytree(cold[0], cache)
-    (so,) = cache.glob("*.so")
-    so.write_bytes(so.read_bytes()[:4096])
+    for so in cache.glob("*.so"):
+        so.write_bytes(so.read_bytes()[:4096])
     res = run_child(cache, home)
-    assert res["compiles"] == 1 and not res["warnings"]
-    assert res["digest"] == cold[1]["digest"]
-    assert len(list(cache.glob("*.so"))) == 1
+    assert res["compiles"] == 2 and not res["warnings"]
+    assert res["digest"] == cold[1]["digest"] and res["margin"] == cold[1]["margin"]
+    assert len(list(cache.glob("*.so"))) == 2
 
 
 def test_no_compiler_warns_once_and_runs_interpreted(tmp_path, home):
@@ -141,4 +143,4 @@ def test_killed_compile_leaves_nothing_in_tmp(cold, home, tmp_path):
     assert list(cache.glob(".build-*"))  # its scratch stays in the cache folder (swept later)
     assert not list(cache.glob("*.so")) and not list(cache.glob("*.json"))
     res = run_child(cache, home)  # the next process compiles and runs as a clean one
-    assert res["compiles"] == 1 and res["digest"] == cold[1]["digest"]
+    assert res["compiles"] == 2 and res["digest"] == cold[1]["digest"]
