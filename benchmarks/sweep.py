@@ -20,7 +20,12 @@ trial runs its setup on the study's draws of the fitted car and the day, and on 
 estimate: samples + 1 runs), on one process and on two, beside the point study's rate on the
 same space (one run a trial).
 
-Usage: .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality|robust]
+Floor (``--part floor``): the same study, one process, with the model replaced by a stored
+run (its elapsed time nudged by a random microsecond, so that the sampler still has to
+rank): what a trial costs in the sampler, the journal, the duplicate check and the
+parameter checks alone, for TPE and for random sampling. Two workers cannot exceed twice it.
+
+Usage: .venv/bin/python benchmarks/sweep.py [--part all|throughput|quality|robust|floor]
        [--trials 1000] [--sampler tpe|random] [--quality-trials 200] [--seeds 5]
        [--robust-trials 24]
 """
@@ -45,7 +50,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (str(ROOT),
 
 import optuna  # noqa: E402
 
-from model import simulate  # noqa: E402
+from model import ParameterSet, simulate  # noqa: E402
 from tuner.search import Options, objective, prepare, run, runner  # noqa: E402
 from tuner.search.objective import Objective, aggregate, feasible  # noqa: E402
 from tuner.search.report import ranked  # noqa: E402
@@ -362,10 +367,35 @@ def robust(args: argparse.Namespace) -> None:
           f"({samples + 1} runs against 1)")
 
 
+def floor(args: argparse.Namespace) -> None:
+    import random
+
+    base = dict(simulate(ParameterSet.load(), jit=True, energy=False).metrics(shake=False))
+    rng = random.Random(1)
+
+    def stored(ps) -> dict:
+        return {**base, "et_1320ft_s": base["et_1320ft_s"] + 1e-6 * rng.random()}
+
+    print(f"sweep floor: {args.trials} trials, one process, the model replaced by a stored run")
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
+        for sampler in ("tpe", "random"):
+            study = Path(tmp) / f"floor_{sampler}.toml"
+            study.write_text(STUDY % sampler)
+            ctx = prepare(study, Options(trials=args.trials, workers=1,
+                                         output=Path(tmp) / sampler, progress=False),
+                          evaluate=stored)
+            t0, c0 = time.perf_counter(), cpu_s()
+            run(ctx)
+            wall, cpu = time.perf_counter() - t0, cpu_s() - c0
+            print(f"  {sampler:6s} sampler: {args.trials / wall:6.1f} trials/s "
+                  f"({1e3 * cpu / args.trials:.1f} CPU ms a trial without the model; two "
+                  f"workers at most {2 * args.trials / wall:.0f} trials/s)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--part", default="all",
-                    choices=("all", "throughput", "quality", "robust"))
+                    choices=("all", "throughput", "quality", "robust", "floor"))
     ap.add_argument("--robust-trials", type=int, default=24)
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--sampler", default="tpe", choices=("tpe", "random"))
@@ -379,6 +409,8 @@ def main() -> int:
         quality(args)
     if args.part in ("all", "robust"):
         robust(args)
+    if args.part in ("all", "floor"):
+        floor(args)
     return 0
 
 

@@ -439,7 +439,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                 log(f"  Gauss-Newton ended far from a fit (cost {stg.cost:.4g} for "
                     f"{prob.n_data} observations): no exact-Hessian polish")
             return stg, w, lam
-        before = stg.cost
+        before, gn = stg.cost, (stg, w, lam)
         stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
         while extend and extended[0] < EXTEND_MAX:  # still falling at the iteration limit
             if not (stg.status == "Maximum_Iterations_Exceeded" and np.isfinite(stg.cost)
@@ -452,6 +452,11 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                     f"{iter_budget} more IPOPT iterations")
             before = stg.cost
             stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
+        if not stg.success and not stg.cost <= gn[0].cost:  # it climbed: not a better start
+            if log:
+                log(f"  the exact Hessian ended above the Gauss-Newton point ({stg.cost:.6g} "
+                    f"> {gn[0].cost:.6g}): that point kept")
+            return gn
         return stg, w, lam
 
     s, w, lam = stage(1.0, w_start)

@@ -59,3 +59,42 @@ def test_small_fit_converges(prob):
     sol = solve.solve(prob, log=lines.append)
     assert sol.success, sol.status
     assert all(line.startswith("  ipopt") for line in lines)  # one line per stage
+
+
+class _Scripted:
+    """A stand-in for an IPOPT solver: each call returns the next scripted (status, cost),
+    at a point that names the call."""
+
+    def __init__(self, n_w: int, n_g: int, script: list[tuple[str, float]]):
+        self.n_w, self.n_g, self.script, self.calls = n_w, n_g, script, 0
+        self.last = {}
+
+    def __call__(self, **args):
+        status, cost = self.script[self.calls]
+        self.calls += 1
+        self.last = {"return_status": status, "iter_count": 4}
+        return {"x": np.full(self.n_w, float(self.calls)), "f": cost,
+                "lam_g": np.zeros(self.n_g), "lam_x": np.zeros(self.n_w)}
+
+    def stats(self):
+        return self.last
+
+
+def test_an_exact_stage_that_climbs_leaves_the_gauss_newton_point(prob, monkeypatch):
+    def solved(script):
+        fake = _Scripted(prob.w0.size, prob.lbg.size, script)
+        monkeypatch.setattr(solve, "make_solver", lambda *a, **k: fake)
+        lines = []
+        sol = solve.solve(prob, homotopy=(), log=lines.append, w0=prob.w0, iter_budget=8,
+                          extend=False)
+        return sol, lines
+
+    # Gauss-Newton to cost 900, then the exact Hessian climbs to 3000 without converging
+    sol, lines = solved([("Maximum_Iterations_Exceeded", 900.0),
+                         ("Maximum_Iterations_Exceeded", 3000.0)])
+    assert np.all(sol.w == 1.0)  # the first call's point: Gauss-Newton's
+    assert any("ended above the Gauss-Newton point" in ln for ln in lines)
+    # control: an exact stage that falls, converged or not, is where the solve goes on
+    sol, lines = solved([("Maximum_Iterations_Exceeded", 900.0),
+                         ("Maximum_Iterations_Exceeded", 850.0)])
+    assert np.all(sol.w == 2.0) and not any("ended above" in ln for ln in lines)
