@@ -182,8 +182,9 @@ def summary(rows: list[dict]) -> dict:
 def report(rows: dict[str, list[dict]]) -> dict:
     """The summary per method and the time ratio where both reach the same cost."""
     out = {k: summary(v) for k, v in rows.items() if v}
-    same = [(p["wall_s"], q["wall_s"])
-            for p, q in zip(rows["product"], rows["peer"], strict=False)
+    peer_of = {q["run"]: q for q in rows["peer"]}
+    pairs = [(p, peer_of[p["run"]]) for p in rows["product"] if p["run"] in peer_of]
+    same = [(p["wall_s"], q["wall_s"]) for p, q in pairs
             if p["success"] and q["success"]
             and abs(p["cost"] - q["cost"]) <= 0.01 * max(p["cost"], q["cost"])]
     if same:
@@ -217,9 +218,7 @@ def main() -> int:
         for part in parts:
             for k in rows:
                 rows[k] += part["rows"].get(k, [])
-        order = sorted(range(len(rows["product"])), key=lambda i: rows["product"][i]["run"])
-        rows = {k: [v[i] for i in order] if len(v) == len(order) else v
-                for k, v in rows.items()}
+        rows = {k: sorted(v, key=lambda r: r["run"]) for k, v in rows.items()}  # paired
         out = report(rows)
         if a.json:
             print(json.dumps({"summary": out, "rows": rows}, default=float))
