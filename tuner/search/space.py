@@ -150,7 +150,7 @@ class Space:
             setup[section][leaf] = value
         if name:
             setup["name"] = name
-        return ParameterSet.from_docs(self.base.car, setup, self.base.track, self.base.sources)
+        return self.base.with_setup(setup)
 
     # -- helpers ---------------------------------------------------------------------------
     def _range_of(self, name: str) -> Range:

@@ -266,3 +266,16 @@ def test_round_trip_through_written_files(tmp_path, ps):
     np.testing.assert_array_equal(p1, p2)
     # writing is atomic: no temporary file is left behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["car.toml", "setup.toml", "track.toml"]
+
+
+def test_with_setup_checks_only_the_setup_and_gives_what_from_docs_gives():
+    ps = model.ParameterSet.load()
+    setup = {k: dict(v) if isinstance(v, dict) else v for k, v in ps.setup.items()}
+    setup["clutch"]["preload_half_turns"] = 3
+    a = ps.with_setup(setup, "new.toml")
+    b = model.ParameterSet.from_docs(ps.car, setup, ps.track, dict(ps.sources, setup="new.toml"))
+    assert (a.car, a.setup, a.track, a.sources) == (b.car, b.setup, b.track, b.sources)
+    assert a.car is ps.car and b.car is not ps.car  # shared, not validated again
+    bad = dict(setup, clutch=dict(setup["clutch"], starting_finger=99))
+    with pytest.raises(model.ModelInputError, match="new.toml"):
+        ps.with_setup(bad, "new.toml")
