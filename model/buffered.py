@@ -30,10 +30,15 @@ class Buffered:
     def evaluate(self, *args, **named) -> None:
         """Evaluate at the inputs (in order, or by name; inputs not given keep their last
         values, zero at first); the outputs are then in ``outs`` (``out``)."""
-        for a, v in zip(self.ins, args):  # noqa: B905 (fewer may be given)
-            a[:] = np.ravel(np.asarray(v, float), order="F")
-        for name, v in named.items():
-            self.ins[self.f.index_in(name)][:] = np.ravel(np.asarray(v, float), order="F")
+        if len(args) > len(self.ins):
+            raise TypeError(f"{self.f.name()}: {len(args)} inputs for {len(self.ins)}")
+        pairs = [*enumerate(args), *((self.f.index_in(k), v) for k, v in named.items())]
+        for i, v in pairs:
+            flat = np.ravel(np.asarray(v, float), order="F")
+            if flat.size != self.ins[i].size:
+                raise ValueError(f"{self.f.name()} input {self.f.name_in(i)}: {flat.size} "
+                                 f"values for {self.ins[i].size}")
+            self.ins[i][:] = flat
         self.ev()
         if self.buf.ret() != 0:
             raise RuntimeError(f"{self.f.name()}: the evaluation failed "

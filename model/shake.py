@@ -81,8 +81,8 @@ def _point_jacobian(f: ca.Function) -> tuple[ca.Function, ca.Function]:
     lift = ca.Function("shake_lift", [p], [pe_of_p])
     try:
         return jit_cache.load([jac], tag="shake")[0], lift
-    except jit_cache.JitError:  # interpreted, the same numbers; no second warning: the
-        return jac, lift  # run it examines said so when it was simulated (simulate.py)
+    except jit_cache.JitError:  # interpreted, the same numbers, without a warning of its
+        return jac, lift  # own: where no compiler works, a compiled run already gave one
 
 
 @lru_cache(maxsize=8)

@@ -117,8 +117,9 @@ class ParameterSet:
     def with_setup(self, setup: dict, name: str | None = None) -> ParameterSet:
         """This car and track with another setup (``name`` for its source): only the setup is
         validated, and the cross-file checks run, since the car and track were at load (a
-        sweep trial: 0.3 ms against 2 ms for ``from_docs``). The car and track documents are
-        shared with this set, as ``copy`` and ``set`` never change a document in place."""
+        sweep trial: 0.06-0.09 ms against 0.5-0.6 ms for ``from_docs``). The car and track
+        documents are shared with this set, as ``copy`` and ``set`` never change a document
+        in place."""
         sources = dict(self.sources, setup=name or self.sources["setup"])
         counts = {"fingers": len(self.car["clutch"]["finger"])}
         ps = type(self)(self.car, validate(setup, SCHEMAS["setup"], sources["setup"], counts),

@@ -3,6 +3,7 @@ sharpness of the smooth model when the direct solve fails. One summary line per 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -456,7 +457,12 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
             if log:
                 log(f"  the exact Hessian ended above the Gauss-Newton point ({stg.cost:.6g} "
                     f"> {gn[0].cost:.6g}): that point kept")
-            return gn
+            # the solution's last stage is the point it holds (its cost and status); no
+            # iterations, so the budget counts the exact stage's once
+            kept = dataclasses.replace(gn[0], iterations=0, wall_s=0.0,
+                                       hessian="gauss-newton (kept)")
+            sol.stages.append(kept)
+            return kept, gn[1], gn[2]
         return stg, w, lam
 
     s, w, lam = stage(1.0, w_start)

@@ -75,3 +75,14 @@ def test_the_runs_lifted_right_hand_side_is_the_models():
         want_q = np.asarray(m.q(x[:, k], p, t)).ravel() / sim.ENERGY_SCALE
         np.testing.assert_allclose(np.asarray(got["quad"]).ravel(), want_q, rtol=1e-12,
                                    atol=1e-12 * np.abs(want_q).max())
+
+
+def test_buffered_refuses_inputs_of_the_wrong_count_or_size():
+    x = ca.SX.sym("x", 3)
+    b = Buffered(ca.Function("f", [x], [2 * x]))
+    with pytest.raises(ValueError, match="2 values for 3"):
+        b.evaluate([1.0, 2.0])
+    with pytest.raises(TypeError, match="2 inputs for 1"):
+        b.evaluate([1.0, 2.0, 3.0], [4.0])
+    b.evaluate([1.0, 2.0, 3.0])  # control: the right size goes through
+    np.testing.assert_array_equal(b.out(0).ravel(), [2.0, 4.0, 6.0])

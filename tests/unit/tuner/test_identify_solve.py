@@ -93,8 +93,11 @@ def test_an_exact_stage_that_climbs_leaves_the_gauss_newton_point(prob, monkeypa
     sol, lines = solved([("Maximum_Iterations_Exceeded", 900.0),
                          ("Maximum_Iterations_Exceeded", 3000.0)])
     assert np.all(sol.w == 1.0)  # the first call's point: Gauss-Newton's
+    assert sol.cost_collocation == 900.0 and sol.status == "Maximum_Iterations_Exceeded"
+    assert sum(st.iterations for st in sol.stages) == 8  # the two calls' 4 + 4, once
     assert any("ended above the Gauss-Newton point" in ln for ln in lines)
     # control: an exact stage that falls, converged or not, is where the solve goes on
     sol, lines = solved([("Maximum_Iterations_Exceeded", 900.0),
                          ("Maximum_Iterations_Exceeded", 850.0)])
     assert np.all(sol.w == 2.0) and not any("ended above" in ln for ln in lines)
+    assert sol.cost_collocation == 850.0

@@ -50,10 +50,9 @@ def test_a_window_is_simulated_as_the_whole_run_up_to_its_end(joint):
     assert not ok.all() and ok[: prob.n_z].all()  # mesh states after the horizon: not made up
     np.testing.assert_allclose(wc[ok], w[ok], rtol=1e-6, atol=1e-6)
     assert [x.shape[1] for x in polish.simulate(prob, z, sharp, keep)[2]] == keep
-    # the cost of the window, the one LM minimises, is the same either way: within what rows
-    # that agree to 1e-5 (above) allow, sum |r| 1e-5
-    bound = 1e-5 * np.sum(np.abs(R * m))
-    assert 0.5 * np.sum((Rc * m) ** 2) == pytest.approx(0.5 * np.sum((R * m) ** 2), abs=bound)
+    # the cost of the window, the one LM minimises, is the same either way (within the
+    # integration's tolerance: 1.6e-9 relative here)
+    assert 0.5 * np.sum((Rc * m) ** 2) == pytest.approx(0.5 * np.sum((R * m) ** 2), rel=1e-8)
 
 
 def test_workers_give_the_same_window(joint):
