@@ -1,6 +1,7 @@
 """Benchmark: a 4.5 s run of the smooth model, CVODES (product, compiled and interpreted)
 against scipy's solve_ivp (BDF and LSODA) on the same equations, evaluated as numpy code and
-as compiled C with its Jacobian (peer baselines); and the whole ``tuner simulate --json``
+as compiled C with its Jacobian, with the product's common subexpressions and parameter-only
+part hoisted (peer baselines); and the whole ``tuner simulate --json``
 command in a fresh process on an empty JIT cache (it compiles), on a warm one (it loads) and
 with no compiler (interpreted), with what compiling and loading the model cost.
 
@@ -32,6 +33,7 @@ import numpy_rhs  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import model  # noqa: E402
+from model import hoist  # noqa: E402
 from model.simulate import STATE_SCALE  # noqa: E402
 
 T_END_S = 4.5
@@ -123,19 +125,23 @@ def main() -> int:
         def f_np(t, xs):
             return rhs(xs * STATE_SCALE, p, np.array([t])) / STATE_SCALE
 
+        # the compiled peer gets the product's own expression work: common subexpressions
+        # merged and the parameter-only part computed once (model/hoist.py)
         xs, ps_, ts = ca.SX.sym("xs", m.nx), ca.SX.sym("p", lay.size), ca.SX.sym("t")
         ode = m.f(xs * STATE_SCALE, ps_, ts) / STATE_SCALE
-        f_c = ca.Function("rhs", [ts, xs, ps_], [ca.densify(ode)])
-        j_c = ca.Function("rhs_jac", [ts, xs, ps_], [ca.densify(ca.jacobian(ode, xs))])
+        (ode_l, jac_l), pe, pe_of_p = hoist.lift(ca.cse([ode, ca.jacobian(ode, xs)]), ps_)
+        f_c = ca.Function("rhs", [ts, xs, pe], [ca.densify(ode_l)])
+        j_c = ca.Function("rhs_jac", [ts, xs, pe], [ca.densify(jac_l)])
         (scratch / "peer").mkdir()
         lib = ctypes.CDLL(str(c_rhs.compile_library([f_c, j_c], scratch / "peer")))
         rhs_c, jac_c = c_rhs.CFunction(lib, f_c), c_rhs.CFunction(lib, j_c)
+        p_lifted = np.asarray(ca.Function("lift", [ps_], [pe_of_p])(p)).ravel()
 
         def f_cc(t, x):
-            return rhs_c(t, x, p).ravel()
+            return rhs_c(t, x, p_lifted).ravel()
 
         def jac_cc(t, x):
-            return jac_c(t, x, p)
+            return jac_c(t, x, p_lifted)
 
         peers = {"numpy": (f_np, None), "C + jac": (f_cc, jac_cc)}
         for label, (fun, jac) in peers.items():

@@ -54,6 +54,15 @@ class _RunSim:
     mesh_idx: np.ndarray  # grid positions of the mesh's state columns
     samp_idx: np.ndarray  # grid positions of the sample times
     _integ: Buffered | None = None
+    _outputs: Buffered | None = None
+
+    def outputs(self, yfun: ca.Function) -> Buffered:
+        """The run's outputs ``yfun`` (xs, p, t) mapped over its samples, p not mapped; built
+        once (a map made and called through DMs at every simulation took 21 ms of its 70)."""
+        if self._outputs is None:
+            self._outputs = Buffered(yfun.map(len(self.samp_idx), [False, True, False],
+                                              [False]))
+        return self._outputs
 
     @property
     def integ(self) -> Buffered:
@@ -231,8 +240,9 @@ def simulate_run(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray,
         return None
     tau = sim.grid[sim.samp_idx]  # the samples on the model's clock
     Xs = X[:, sim.samp_idx]
-    Y = np.asarray(rn.yfun.map(len(tau))(Xs, np.tile(p[:, None], (1, len(tau))),
-                                         tau[None, :]))
+    outputs = sim.outputs(rn.yfun)
+    outputs.evaluate(Xs, p, tau)
+    Y = outputs.out(0)
     kept = rn.obs_idx < Y.size  # every row unless the horizon ends the run early
     rows = np.zeros(len(rn.obs_idx))
     rows[kept] = (Y.ravel(order="F")[rn.obs_idx[kept]] - rn.ymeas[kept]) / rn.sig_vec[kept]
