@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
 from model import hoist, jit_cache
 from model.buffered import Buffered
@@ -297,6 +298,22 @@ class _Buffered(Buffered):
         d[idx] = self.outs[i][a * q: b * q]
         return d.reshape(b - a, nr, nc)
 
+    def times(self, i: int, M: np.ndarray) -> sparse.csr_matrix:
+        """The sparse map E with ``nonzeros(i, a, b) @ E`` = ``dense(i, a, b) @ M``, flat per
+        copy as ``(b - a, rows * M.shape[1])``: one product per nonzero and nonzero of M,
+        where the dense product takes rows x cols x M.shape[1]."""
+        _, _, nc = self.shapes[i]
+        rows, cols = np.divmod(self.first[i], nc)
+        Ms = sparse.csr_matrix(M)[cols].tocoo()  # per nonzero of output i, its row of M
+        k = M.shape[1]
+        return sparse.csr_matrix((Ms.data, (Ms.row, rows[Ms.row] * k + Ms.col)),
+                                 shape=(len(rows), self.shapes[i][1] * k))
+
+    def nonzeros(self, i: int, a: int, b: int) -> np.ndarray:
+        """The nonzeros of copies ``a:b`` of output ``i``, one row a copy (a view)."""
+        q = len(self.first[i])
+        return self.outs[i][a * q: b * q].reshape(b - a, q)
+
 
 @lru_cache(maxsize=16)
 def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> tuple[ca.Function, ca.Function]:
@@ -415,7 +432,7 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     n = len(sim.grid)
     p = prob.p_of(z, r, sharp)
     fns.fj.evaluate(X, fns.fj_lift(np.concatenate([p, rn.x_scale])), sim.grid)
-    M = fns.dp_dz(z) @ Ba
+    E = fns.fj.times(1, fns.dp_dz(z) @ Ba)  # df/dp dp/dz on df/dp's nonzeros (sparse)
     eye = np.eye(nx)
     Sk = fns.x0j(z, sharp)[0][0] @ Ba
     S_samp = np.empty((len(sim.samp_idx), nx, len(cols)))
@@ -424,16 +441,16 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     for c0 in range(0, n - 1, SENS_CHUNK):
         c1 = min(c0 + SENS_CHUNK, n - 1)  # the steps c0 .. c1 - 1, from point k to k + 1
         A = fns.fj.dense(0, c0, c1 + 1)
-        B = fns.fj.dense(1, c0, c1 + 1) @ M
+        B = (fns.fj.nonzeros(1, c0, c1 + 1) @ E).reshape(c1 + 1 - c0, nx, len(cols))
         h = np.diff(sim.grid[c0: c1 + 1])[:, None, None]
         # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
         inv = np.linalg.inv(eye - 0.5 * h * A[1:])
         P = inv @ (eye + 0.5 * h * A[:-1])
         Q = inv @ (0.5 * h * (B[:-1] + B[1:]))
-        S_c = np.empty((c1 - c0, nx, len(cols)))
-        for k in range(c1 - c0):
-            Sk = P[k] @ Sk + Q[k]
-            S_c[k] = Sk
+        S_c = Q  # S_k+1 = P_k S_k + Q_k, in place of Q_k
+        for P_k, S_next in zip(P, S_c, strict=True):
+            S_next += P_k @ Sk
+            Sk = S_next
         here = (sim.samp_idx > c0) & (sim.samp_idx <= c1)
         S_samp[here] = S_c[sim.samp_idx[here] - c0 - 1]
     ns_ = len(sim.samp_idx)
