@@ -257,6 +257,8 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
             converged = True
             msg = (f"converged: the last {STALL_STEPS} steps gained "
                    f"{costs[-STALL_STEPS - 1] - cost:.3g} together")
+            if full and mask is None:  # the covariance's Jacobian, at the final point
+                J_true = simulated_jacobian(prob, z, sharp, trajs, None, keep)
             break
         if stale < secant and rho > SECANT_MIN_RHO and moved is not None:
             # Broyden: the rank-one change that makes J reproduce the step's change of R
