@@ -10,7 +10,8 @@ same residuals, priors and bounds:
   on the simulated model, single shooting when the collocation fails);
 - peer: what a competent user would write with the same tools: Levenberg-Marquardt on the
   simulated residuals from the prior, the same forward-sensitivity Jacobians, refreshed at
-  every step (``tuner.identify.shooting`` without the tables-as-levels stage).
+  every step, and the same stopping rules (``tuner.identify.shooting`` without the
+  tables-as-levels stage and without the product's secant Jacobians).
 
 Reported per method: convergence rate, noise-floor rate (every channel's RMS at most 1.3x the
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are

@@ -353,7 +353,8 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
         sh = shooting_mod.shoot(prob, np.zeros(prob.n_z), target,
                                 max_iter=min(max_iter, SHOOTING_MAX_ITER),
                                 coarse_max_iter=JOINT_COARSE_MAX_ITER,
-                                wall_s=solve.COLLOCATION_WALL_S, log=log)
+                                wall_s=solve.COLLOCATION_WALL_S, log=log,
+                                secant=SHOOT_SECANT)
     sh.label = f"joint single shooting over {len(runs)} runs (sensitivity LM)"
     if log:
         log(sh.line())

@@ -1,12 +1,15 @@
 """Single shooting on the simulated model: Levenberg-Marquardt with forward-sensitivity
-Jacobians, refreshed at every accepted step.
+Jacobians, refreshed at every accepted step (the product's fits: after a step that did as
+its model predicted, up to ``fit.SHOOT_SECANT`` Broyden updates in between: ``lm``'s ``secant``).
 
 The robust way to the optimum when the collocation NLP does not converge (a start far from the
 data, a model on the edge of tyre smoke), and the peer the collocation is benchmarked against:
 the same residuals, priors and bounds, the same CVODES simulation and sensitivity equations as
 the polish (``polish.py``). Each iteration is one simulation (per trial step) and one
 sensitivity Jacobian. Damping follows the gain ratio (Nielsen): a step that does as well as
-its linear model predicts loosens the damping, a poor one tightens it.
+its linear model predicts loosens the damping, a poor one tightens it. Converged when a full
+Gauss-Newton step would gain almost nothing, or when the last ``STALL_STEPS`` steps together
+gained less than ``STALL_GAIN`` (a crawl along a valley the data cannot tell apart).
 """
 
 from __future__ import annotations

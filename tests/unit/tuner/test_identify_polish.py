@@ -195,3 +195,24 @@ def test_the_hit_offsets_jacobian_column_matches_finite_differences(hit_problem)
            - polish.simulate(prob, z - e, sharp)[0]) / 2e-3
     assert np.linalg.norm(J[:, k] - col) < 1e-3 * np.linalg.norm(col)
     assert np.linalg.norm(col) > 0.0
+
+
+def test_a_mapped_sparse_output_times_a_matrix_on_its_nonzeros():
+    """``_Buffered.times``: the nonzeros of n copies of a sparse output times the sparse map
+    give each copy's dense product with M (the sensitivity equations' df/dp dp/dz)."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 3)
+    J = ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2]), x[0] ** 2), x)  # 5 of 9 nonzero
+    f = ca.Function("f", [x], [J])
+    n = 7
+    b = polish._Buffered(f.map(n), [(n, 3, 3)], f)
+    X = np.random.default_rng(1).normal(size=(3, n))
+    b.evaluate(X)
+    M = np.array([[1.0, 0.0], [0.0, 2.0], [3.0, -1.0]])
+    got = (b.nonzeros(0, 2, 6) @ b.times(0, M)).reshape(4, 3, 2)
+    want = b.dense(0, 2, 6) @ M
+    np.testing.assert_allclose(got, want, rtol=1e-14)
+    # control: the copies differ, and the dense Jacobians are the function's own
+    np.testing.assert_allclose(b.dense(0, 3, 4)[0], np.asarray(f(X[:, 3])), rtol=1e-14)
+    assert not np.allclose(want[0], want[1])
