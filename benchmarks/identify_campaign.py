@@ -11,7 +11,7 @@ same residuals, priors and bounds:
 - peer: what a competent user would write with the same tools: Levenberg-Marquardt on the
   simulated residuals from the prior, the same forward-sensitivity Jacobians, refreshed at
   every step, and the same stopping rules (``tuner.identify.shooting`` without the
-  tables-as-levels stage and without the product's secant Jacobians).
+  tables-as-levels stage).
 
 Reported per method: convergence rate, noise-floor rate (every channel's RMS at most 1.3x the
 injected noise), 95 % interval coverage of the scored parameters (the fuel tune's nodes are

@@ -106,7 +106,6 @@ JOINT_COARSE_MAX_ITER = 5
 # left its launch out), and on camp05 one 5 % above it at 1.22x the log's noise; from the
 # prior with the launch in, 2 of 8 ended at 4-8x the cost [ours, measured 2026-12-17]
 SHOOT_STAGE_MAX_ITER = 15
-SHOOT_SECANT = 2  # Broyden Jacobians allowed in a row between true ones (shooting.lm)
 SHOOT_ACCEPT_NOISE = 1.5
 
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
@@ -353,8 +352,7 @@ def _joint_shooting(runs, params, *, groups, win, sigma, channels, intervals_per
         sh = shooting_mod.shoot(prob, np.zeros(prob.n_z), target,
                                 max_iter=min(max_iter, SHOOTING_MAX_ITER),
                                 coarse_max_iter=JOINT_COARSE_MAX_ITER,
-                                wall_s=solve.COLLOCATION_WALL_S, log=log,
-                                secant=SHOOT_SECANT)
+                                wall_s=solve.COLLOCATION_WALL_S, log=log)
     sh.label = f"joint single shooting over {len(runs)} runs (sensitivity LM)"
     if log:
         log(sh.line())
@@ -412,8 +410,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
               if w < t_end - 0.3]
     t1 = time.perf_counter()
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
-                               max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log,
-                               secant=SHOOT_SECANT)
+                               max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log)
     sh.label = "single shooting over growing windows (sensitivity LM)"
     r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
     if r is not None:  # a timer ended next to a finger release: the other side tried

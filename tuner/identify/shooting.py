@@ -1,6 +1,5 @@
 """Single shooting on the simulated model: Levenberg-Marquardt with forward-sensitivity
-Jacobians, refreshed at every accepted step (the product's fits: after a step that did as
-its model predicted, up to ``fit.SHOOT_SECANT`` Broyden updates in between: ``lm``'s ``secant``).
+Jacobians, refreshed at every accepted step.
 
 The robust way to the optimum when the collocation NLP does not converge (a start far from the
 data, a model on the edge of tyre smoke), and the peer the collocation is benchmarked against:
@@ -27,9 +26,6 @@ from .problem import Problem
 # the trust box: the largest move of one parameter in one step, in prior standard deviations;
 # it grows while the linear model predicts well and shrinks when it does not
 START_RADIUS_SD, MIN_RADIUS_SD, MAX_RADIUS_SD = 1.0, 1e-3, 1.0
-# a secant (Broyden) Jacobian follows only a step whose gain was at least this share of the
-# gain its linear model predicted (``lm``'s ``secant``)
-SECANT_MIN_RHO = 0.5
 # a crawl: the last STALL_STEPS accepted steps gained less than STALL_GAIN together (cost
 # units: 0.5 chi-square; 0.05 is a tenth of a chi-square unit, below any weight of evidence)
 STALL_STEPS, STALL_GAIN = 5, 0.05
@@ -62,8 +58,8 @@ def level_basis(prob: Problem) -> np.ndarray:
 
 def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 40,
           rel_tol: float = 1e-6, wall_s: float | None = None, coarse_first: bool = True,
-          coarse_max_iter: int | None = None, log: Callable[[str], None] | None = None,
-          secant: int = 0) -> Polish:
+          coarse_max_iter: int | None = None, log: Callable[[str], None] | None = None
+          ) -> Polish:
     """Levenberg-Marquardt from ``z0`` on the simulated residuals. With ``coarse_first`` the
     tables first move as a whole (``level_basis``: a few levels instead of dozens of nodes,
     where a friction table and the counterweights trade against each other), then every
@@ -76,15 +72,14 @@ def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 4
     if coarse_first:
         B = level_basis(prob)
         if B.shape[1] < prob.n_z:
-            c = lm(prob, z, sharp, B, coarse_max_iter or max_iter, 1e-4, wall_s, log,
-                   secant=secant)
+            c = lm(prob, z, sharp, B, coarse_max_iter or max_iter, 1e-4, wall_s, log)
             if np.isfinite(c.cost):
                 z, iters = c.z, c.iterations
                 if log:
                     log(f"  shooting, tables as levels: cost {c.cost_start:.6g} -> "
                         f"{c.cost:.6g} in {c.iterations} steps")
     left = None if wall_s is None else max(1.0, wall_s - (time.perf_counter() - t0))
-    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, rel_tol, left, log, secant=secant)
+    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, rel_tol, left, log)
     out.iterations += iters
     out.wall_s = time.perf_counter() - t0
     return out
@@ -113,7 +108,7 @@ def data_mask(prob: Problem, t_end_s: float | None, t_start_s: float | None = No
 def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, float | None,
                                                                    int]],
              *, coarse_max_iter: int = 5, max_iter: int = 60,
-             log: Callable[[str], None] | None = None, secant: int = 0) -> Polish:
+             log: Callable[[str], None] | None = None) -> Polish:
     """Levenberg-Marquardt over growing data windows, from the prior: ``stages`` of
     (t_start, t_end, Jacobians) each start from the last one's point (the first with the
     tables as levels for ``coarse_max_iter`` steps), then all the data for ``max_iter``
@@ -127,17 +122,17 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
         if k == 0:
             B = level_basis(prob)
             if B.shape[1] < prob.n_z:
-                c = lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m, secant=secant)
+                c = lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
                 if np.isfinite(c.cost):
                     z, steps = c.z, steps + c.iterations
-        c = lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m, secant=secant)
+        c = lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m)
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
         if log:
             log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
                 f"{c.cost:.6g} in "
                 f"{c.iterations} steps")
-    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None, secant=secant)
+    out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
     out.iterations += steps
     out.wall_s = time.perf_counter() - t0
     return out
@@ -146,20 +141,14 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
 def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
         rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None, *,
         stop_below: float | None = None, min_gain: float | None = None,
-        secant: int = 0, stall: bool = True) -> Polish:
+        stall: bool = True) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
     weighted by ``mask`` (all of them by default; a window of the data is simulated only to
     its end, ``polish.horizon``: then its mesh states are NaN after the window, its sample
     states end there and it holds no Jacobian). Stopped early (not converged) once the cost
-    is below ``stop_below``, or when an accepted step gains less than ``min_gain``.
-
-    With ``secant`` > 0, after a step that did as its linear model predicted (gain ratio
-    above ``SECANT_MIN_RHO``) the next Jacobian is a Broyden rank-one update of this one, at
-    most ``secant`` times in a row (Madsen, Nielsen & Tingleff 2004, Methods for non-linear
-    least squares problems, sec. 3.4): a step then costs one simulation instead of a
-    simulation and a sensitivity Jacobian (about five simulations). A secant Jacobian never
-    decides: a step it proposes that fails, or a minimum it sees, is taken again with a true
-    one. ``max_iter`` counts the true Jacobians."""
+    is below ``stop_below``, or when an accepted step gains less than ``min_gain``. With
+    ``stall``, converged when the last ``STALL_STEPS`` steps gained less than ``STALL_GAIN``
+    together."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -181,26 +170,16 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     gain = np.inf  # of the last accepted step
     costs = [cost]  # after each accepted step
     radius = START_RADIUS_SD
-    Jy = J_true = None
-    n_jac = stale = 0  # true Jacobians taken; secant updates since the last one
-    while True:
+    Jy = None
+    for it in range(max_iter):
         interrupt.check()
-        if Jy is None:
-            if n_jac >= max_iter:
-                msg = f"stopped after {max_iter} Jacobians"
-                break
-            Jy = J_true = simulated_jacobian(prob, z, sharp, trajs, None if full else B,
-                                             keep) * m[:, None]
-            n_jac, stale = n_jac + 1, 0
+        Jy = simulated_jacobian(prob, z, sharp, trajs, None if full else B, keep) * m[:, None]
         H, g = Jy.T @ Jy, Jy.T @ R
         y0 = z if full else np.zeros(B.shape[1])
         if at_minimum(y0, g, H, lo, hi, cost, rel_tol):
-            if stale:  # seen through a secant Jacobian: look again with a true one
-                Jy = None
-                continue
             converged, msg = True, "converged"
             break
-        accepted, rho, moved = False, 0.0, None
+        accepted = False
         for _ in range(12):
             yt, _ = _decrease(y0, g, H, lam, lo, hi)
             step = (yt - y0) if full else yt
@@ -225,22 +204,14 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
                     radius = min(2.0 * radius, MAX_RADIUS_SD)
                 elif rho < 0.25:
                     radius = max(0.5 * radius, MIN_RADIUS_SD)
-                # the move in the step's coordinates, unless the bounds cut it
-                moved = step if np.array_equal(zt, z + dz) else None
-                dR = trial[0] - R
                 z, (R, w, xs, trajs), cost = zt, trial, new
                 accepted, steps = True, steps + 1
-                break
-            if stale:  # a secant Jacobian's step failed: a true one before more damping
                 break
             lam, nu = lam * nu, nu * 2.0
             radius = max(0.5 * radius, MIN_RADIUS_SD)
         if log:
-            log(f"  shooting step {steps:3d}  cost {cost:12.6g}  damping {lam:8.2g}  "
-                f"box {radius:6.3g} sd{'  (secant Jacobian)' if stale else ''}")
-        if not accepted and stale:
-            Jy = None
-            continue
+            log(f"  shooting step {it + 1:3d}  cost {cost:12.6g}  damping {lam:8.2g}  "
+                f"box {radius:6.3g} sd")
         if not accepted:
             msg = "no further decrease"
             # at a minimum the full step predicts no gain either: judge by the model
@@ -261,16 +232,13 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
             msg = (f"converged: the last {STALL_STEPS} steps gained "
                    f"{costs[-STALL_STEPS - 1] - cost:.3g} together")
             if full and mask is None:  # the covariance's Jacobian, at the final point
-                J_true = simulated_jacobian(prob, z, sharp, trajs, None, keep)
+                Jy = simulated_jacobian(prob, z, sharp, trajs, None, keep)
             break
-        if stale < secant and rho > SECANT_MIN_RHO and moved is not None:
-            # Broyden: the rank-one change that makes J reproduce the step's change of R
-            Jy = Jy + np.outer(dR - Jy @ moved, moved / float(moved @ moved))
-            stale += 1
-        else:
-            Jy = None
-    # the last true Jacobian (for the covariance) when all of z was free and all the data
-    # weighed: at the final z when converged, a step or a few behind it when stopped early
-    J = J_true if full and mask is None else None
+    else:
+        msg = f"stopped after {max_iter} Jacobians"
+    # the full Jacobian (for the covariance), taken at the top of the last iteration when all
+    # of z was free and all the data weighed: at the final z when converged, one step behind
+    # it when stopped early
+    J = Jy if full and mask is None else None
     return Polish(converged, z, w, cost, cost0, steps, time.perf_counter() - t0, J, xs, msg,
                   label="single shooting (sensitivity LM)")
