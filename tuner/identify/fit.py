@@ -553,7 +553,7 @@ def _solve(runs, params, z_start, *, groups, win, sigma, channels, intervals_per
         departs = pol.departs(sol.cost_collocation)
         if not departs and (pol.converged or pol.improved):
             sol.w, sol.polish, J, sol.sharp = pol.w, pol, pol.J, target
-    # (a refinement that stalls short of its convergence test keeps what it gained: the
+    # (a refinement that stops short of its convergence test keeps what it gained: the
     # collocation converged, and single shooting from elsewhere would only repeat it)
     if shooting and (not sol.success or departs):
         sh = _shooting_fallback(prob, sol, max_iter, log)

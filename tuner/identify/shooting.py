@@ -64,8 +64,9 @@ def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 4
     tables first move as a whole (``level_basis``: a few levels instead of dozens of nodes,
     where a friction table and the counterweights trade against each other), then every
     parameter is free from there. Converged when a full Gauss-Newton step would lower the
-    cost by less than ``rel_tol`` of it (far below one chi-square unit); stopped after
-    ``max_iter`` Jacobians (the coarse stage: ``coarse_max_iter``) or ``wall_s`` seconds."""
+    cost by less than ``rel_tol`` of it (far below one chi-square unit), or when its steps
+    stall (``lm``'s ``stall``); stopped after ``max_iter`` Jacobians (the coarse stage:
+    ``coarse_max_iter``) or ``wall_s`` seconds."""
     t0 = time.perf_counter()
     z = np.asarray(z0, float)
     iters = 0
@@ -148,7 +149,8 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     states end there and it holds no Jacobian). Stopped early (not converged) once the cost
     is below ``stop_below``, or when an accepted step gains less than ``min_gain``. With
     ``stall``, converged when the last ``STALL_STEPS`` steps gained less than ``STALL_GAIN``
-    together."""
+    together, none of them backed off a trial that broke the timer order or did not
+    simulate (a fit pressed against that wall is not at a minimum)."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -179,7 +181,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         if at_minimum(y0, g, H, lo, hi, cost, rel_tol):
             converged, msg = True, "converged"
             break
-        accepted = False
+        accepted = blocked = False
         for _ in range(12):
             yt, _ = _decrease(y0, g, H, lam, lo, hi)
             step = (yt - y0) if full else yt
@@ -192,6 +194,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
             predicted = float(-(g @ step) - 0.5 * step @ H @ step)
             zt = np.clip(z + dz, lo_z, hi_z)
             trial = simulate(prob, zt, sharp, keep) if timers_ok(prob, zt) else None
+            blocked = blocked or trial is None  # out of the timer order, or no simulation
             if trial is not None:
                 trial = (trial[0] * m, *trial[1:])
             new = 0.5 * float(trial[0] @ trial[0]) if trial is not None else np.inf
@@ -226,7 +229,9 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         if min_gain is not None and gain < min_gain:
             msg = f"a step gained less than {min_gain:g}"
             break
-        costs.append(cost)
+        # a step that had to back off an infeasible trial creeps along a wall, not a valley:
+        # the stall counts only unblocked steps
+        costs = [cost] if blocked else [*costs, cost]
         if stall and len(costs) > STALL_STEPS and costs[-STALL_STEPS - 1] - cost < STALL_GAIN:
             converged = True
             msg = (f"converged: the last {STALL_STEPS} steps gained "

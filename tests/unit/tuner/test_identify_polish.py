@@ -202,17 +202,19 @@ def test_a_mapped_sparse_output_times_a_matrix_on_its_nonzeros():
     give each copy's dense product with M (the sensitivity equations' df/dp dp/dz)."""
     import casadi as ca
 
-    x = ca.SX.sym("x", 3)
-    J = ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2]), x[0] ** 2), x)  # 5 of 9 nonzero
+    x = ca.SX.sym("x", 4)
+    # a 3 x 4 Jacobian (not square, as df/dp is not), 6 of its 12 entries nonzero
+    J = ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2]) + x[3], x[0] ** 2 * x[3]), x)
     f = ca.Function("f", [x], [J])
     n = 7
-    b = polish._Buffered(f.map(n), [(n, 3, 3)], f)
-    X = np.random.default_rng(1).normal(size=(3, n))
+    b = polish._Buffered(f.map(n), [(n, 3, 4)], f)
+    X = np.random.default_rng(1).normal(size=(4, n))
     b.evaluate(X)
-    M = np.array([[1.0, 0.0], [0.0, 2.0], [3.0, -1.0]])
+    M = np.array([[1.0, 0.0], [0.0, 2.0], [3.0, -1.0], [0.0, 0.5]])
     got = (b.nonzeros(0, 2, 6) @ b.times(0, M)).reshape(4, 3, 2)
     want = b.dense(0, 2, 6) @ M
     np.testing.assert_allclose(got, want, rtol=1e-14)
     # control: the copies differ, and the dense Jacobians are the function's own
     np.testing.assert_allclose(b.dense(0, 3, 4)[0], np.asarray(f(X[:, 3])), rtol=1e-14)
+    assert J.nnz() == 6
     assert not np.allclose(want[0], want[1])

@@ -82,3 +82,17 @@ def test_a_fit_that_gains_more_than_the_stall_gain_is_not_stopped(toy):
     toy(*_creep(5.0))
     out = shooting.lm(_Prob(1), np.zeros(1), np.zeros(0), np.eye(1), 12, 1e-6, None, None)
     assert "last" not in out.message
+
+
+def test_a_fit_pressed_against_the_timer_order_is_not_called_converged(toy, monkeypatch):
+    # R = z - 50 with a wall at z = 1.2345678 (the timer order, ``timers_ok``): the steps
+    # creep up to the wall gaining ever less, but the cost there is far from a minimum
+    m = toy(lambda z: np.array([z[0] - 50.0]), lambda z: np.array([[1.0]]))
+    monkeypatch.setattr(shooting, "timers_ok", lambda prob, z: z[0] <= 1.2345678)
+    out = shooting.lm(_Prob(1), np.zeros(1), np.zeros(0), np.eye(1), 60, 1e-6, None, None)
+    assert not out.converged and "last" not in out.message
+    assert out.z[0] == pytest.approx(1.2345678, abs=1e-3) and out.cost > 1000.0
+    # control: with no wall the same fit reaches its minimum
+    monkeypatch.setattr(shooting, "timers_ok", lambda prob, z: True)
+    free = shooting.lm(_Prob(1), np.zeros(1), np.zeros(0), np.eye(1), 60, 1e-6, None, None)
+    assert free.converged and free.z[0] == pytest.approx(50.0) and len(m.jacobians_at) > 0
