@@ -4,6 +4,7 @@ and the residual RMS a polished fit reports are those of the fitted car simulate
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -200,8 +201,6 @@ def test_the_hit_offsets_jacobian_column_matches_finite_differences(hit_problem)
 def test_a_mapped_sparse_output_times_a_matrix_on_its_nonzeros():
     """``_Buffered.times``: the nonzeros of n copies of a sparse output times the sparse map
     give each copy's dense product with M (the sensitivity equations' df/dp dp/dz)."""
-    import casadi as ca
-
     x = ca.SX.sym("x", 4)
     # a 3 x 4 Jacobian (not square, as df/dp is not), 6 of its 12 entries nonzero
     J = ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2]) + x[3], x[0] ** 2 * x[3]), x)
