@@ -342,7 +342,8 @@ def _model_jacobian(m, n_p: int, targets: tuple[int, ...]) -> tuple[ca.Function,
 class _RunSens:
     """The derivative functions of one run's sensitivity equations."""
 
-    fj: _Buffered  # (xs, lift([p; S]), t) over the grid -> (n, nx, nx), (n, nx, n_targets)
+    fj: _Buffered  # (xs, lift([p; S]), t) over a chunk of the grid -> (n, nx, nx),
+    #                (n, nx, n_targets); one per run, shared by its horizons
     fj_lift: ca.Function
     yj: _Buffered  # (xs, z, sharp, t) over the samples -> (n, ny, nx), (n, ny, n_active),
     #                and (n, ny, 1): dy/dt along the trajectory (for the hit offset)
@@ -356,15 +357,17 @@ class _RunSens:
         return self.lin + self.log * np.exp(z[self.act])[None, :]
 
 
-def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
-                    ) -> _RunSens:
-    """The derivatives run ``r``'s sensitivity equations need, over its ``n_grid`` output
-    times and ``n_samples`` sample times, with z's derivatives only in the run's active
-    columns (``_active_columns``)."""
-    # one set per horizon (n_samples: the whole run, or a window's first samples), made
-    # again when the hit offset moves the grid
+def _sens_functions(prob: Problem, r: int, ns: int, n_samples: int) -> _RunSens:
+    """The derivatives run ``r``'s sensitivity equations need, over its output grid (in
+    chunks of ``SENS_CHUNK + 1`` points) and its first ``n_samples`` sample times, with z's
+    derivatives only in the run's active columns (``_active_columns``)."""
+    # one set per horizon (n_samples: the whole run, or a window's first samples); the
+    # model's Jacobian is mapped over a chunk of the grid, not over the grid: a map's
+    # construction grows with its length (68 ms for a whole 5.5 s run's 5496 points, made
+    # anew for every window and every grid the hit offset moves), and one chunk's serves
+    # every horizon and every grid of the run
     cache = prob.extras.setdefault("polish_sens", {})
-    if cache.get((r, n_samples), (None,))[0] != n_grid:
+    if (r, n_samples) not in cache:
         from .solve import _p_sx
 
         rn = prob.runs[r]
@@ -385,13 +388,16 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_grid: int, n_samples: int
         yj = ca.Function("yj", [xs, zs, shs, t], [y_x, ca.jacobian(y, za), ydot])
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
         once = [False, True, True, False]  # z and sharpness: not mapped
-        cache[(r, n_samples)] = n_grid, _RunSens(
-            _Buffered(fj.map(n_grid, [False, True, False], [False, False]),
-                      [(n_grid, nx, nx), (n_grid, nx, nt)], fj), fj_lift,
+        n_chunk = SENS_CHUNK + 1
+        fj_chunk = next((v.fj for (q, _), v in cache.items() if q == r), None) or _Buffered(
+            fj.map(n_chunk, [False, True, False], [False, False]),
+            [(n_chunk, nx, nx), (n_chunk, nx, nt)], fj)
+        cache[(r, n_samples)] = _RunSens(
+            fj_chunk, fj_lift,
             _Buffered(yj.map(n_samples, once, [False, False, False]),
                       [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)], yj),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])
-    return cache[(r, n_samples)][1]
+    return cache[(r, n_samples)]
 
 
 def simulated_jacobian(prob: Problem, z: np.ndarray, sharp: np.ndarray,
@@ -425,14 +431,15 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
         raise ValueError(f"run {r}: a trajectory of {X.shape[1]} points for a grid of "
                          f"{len(sim.grid)}")
     nx = rn.m.nx
-    fns = _sens_functions(prob, r, len(sharp), len(sim.grid), len(sim.samp_idx))
+    fns = _sens_functions(prob, r, len(sharp), len(sim.samp_idx))
     Ba = Bz[fns.act]
     cols = np.flatnonzero(np.any(Ba != 0.0, axis=0))  # the directions that move this run
     Ba = Ba[:, cols]
     n = len(sim.grid)
     p = prob.p_of(z, r, sharp)
-    fns.fj.evaluate(X, fns.fj_lift(np.concatenate([p, rn.x_scale])), sim.grid)
+    lifted = fns.fj_lift(np.concatenate([p, rn.x_scale]))
     E = fns.fj.times(1, fns.dp_dz(z) @ Ba)  # df/dp dp/dz on df/dp's nonzeros (sparse)
+    n_chunk = fns.fj.shapes[0][0]
     eye = np.eye(nx)
     Sk = fns.x0j(z, sharp)[0][0] @ Ba
     S_samp = np.empty((len(sim.samp_idx), nx, len(cols)))
@@ -440,8 +447,11 @@ def jacobian_rows(prob: Problem, r: int, z: np.ndarray, sharp: np.ndarray, X: np
     # in chunks of the grid, so that the step matrices stay in the cache
     for c0 in range(0, n - 1, SENS_CHUNK):
         c1 = min(c0 + SENS_CHUNK, n - 1)  # the steps c0 .. c1 - 1, from point k to k + 1
-        A = fns.fj.dense(0, c0, c1 + 1)
-        B = (fns.fj.nonzeros(1, c0, c1 + 1) @ E).reshape(c1 + 1 - c0, nx, len(cols))
+        k = c1 + 1 - c0  # the chunk's points (the last chunk padded with its last point)
+        pad = np.minimum(np.arange(c0, c0 + n_chunk), c1)
+        fns.fj.evaluate(X[:, pad], lifted, sim.grid[pad])
+        A = fns.fj.dense(0, 0, k)
+        B = (fns.fj.nonzeros(1, 0, k) @ E).reshape(k, nx, len(cols))
         h = np.diff(sim.grid[c0: c1 + 1])[:, None, None]
         # (I - h/2 A_k+1) S_k+1 = (I + h/2 A_k) S_k + h/2 (B_k + B_k+1): S_k+1 = P_k S_k + Q_k
         inv = np.linalg.inv(eye - 0.5 * h * A[1:])
