@@ -42,6 +42,10 @@ REFRESH_REL = 1e-4  # a first polish step that gains more than this (of the cost
 # within 1 %: the bias of the discretisation).
 DEPART_FACTOR = 1.5
 DEPART_MARGIN = 10.0
+# a Gauss-Newton step that would gain less than this (cost units, chi2 / 2) has arrived: it
+# would move no parameter by more than sqrt(2 x 0.01) = 0.14 of its standard error
+# (``at_minimum``) [ours: on that scale; 1e-6 of the cost alone asked for 0.03 of one]
+CONVERGED_GAIN = 0.01
 BETTER_COST = 0.5  # a cost lower by one unit of chi-square (cost = chi2 / 2) or more is a
 #                   better fit; less is no evidence of one [ours]
 
@@ -540,12 +544,14 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
 
 
 def at_minimum(z: np.ndarray, g: np.ndarray, H: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               cost: float, rel_tol: float) -> bool:
-    """A (lightly damped) Gauss-Newton step would gain less than ``rel_tol`` of the cost.
-    A step whose model predicts a loss (a near-singular H, a step cut by the bounds) is no
-    proof of a minimum."""
+               cost: float, rel_tol: float, gain_tol: float = CONVERGED_GAIN) -> bool:
+    """A (lightly damped) Gauss-Newton step would gain less than ``rel_tol`` of the cost or
+    less than ``gain_tol`` (cost units): such a step is sqrt(2 gain) long in the metric of
+    H = J'J, the information, so it would move no parameter by more than sqrt(2 gain) of
+    its standard error. A step whose model predicts a loss (a near-singular H, a step cut
+    by the bounds) is no proof of a minimum."""
     pred = _decrease(z, g, H, 1e-8, lo, hi)[1]
-    return 0.0 <= pred <= rel_tol * max(cost, 1.0)
+    return 0.0 <= pred <= max(rel_tol * max(cost, 1.0), gain_tol)
 
 
 def _decrease(z: np.ndarray, g: np.ndarray, H: np.ndarray, lam: float, lo: np.ndarray,

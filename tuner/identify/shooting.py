@@ -20,7 +20,16 @@ import numpy as np
 
 from tuner import interrupt
 
-from .polish import Polish, _decrease, at_minimum, horizon, simulate, simulated_jacobian, timers_ok
+from .polish import (
+    CONVERGED_GAIN,
+    Polish,
+    _decrease,
+    at_minimum,
+    horizon,
+    simulate,
+    simulated_jacobian,
+    timers_ok,
+)
 from .problem import Problem
 
 # the trust box: the largest move of one parameter in one step, in prior standard deviations;
@@ -31,6 +40,10 @@ START_RADIUS_SD, MIN_RADIUS_SD, MAX_RADIUS_SD = 1.0, 1e-3, 1.0
 # [ours]: chosen on that scale, not fitted to a campaign; on the 80 runs of four seeds it
 # cut crawls of up to 20 steps and moved no fit's cost by more than 0.71
 STALL_STEPS, STALL_GAIN = 5, 0.05
+# a growing window's stage is a warm start for the next: it has arrived when a full
+# Gauss-Newton step would move no parameter by more than one standard error of that window
+# (a gain of 0.5, ``polish.at_minimum``) [ours: on that scale, not fitted to a campaign]
+WINDOW_GAIN = 0.5
 
 
 def level_basis(prob: Problem) -> np.ndarray:
@@ -128,7 +141,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
                 c = lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
                 if np.isfinite(c.cost):
                     z, steps = c.z, steps + c.iterations
-        c = lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m)
+        c = lm(prob, z, sharp, np.eye(prob.n_z), its, 1e-6, None, None, m,
+               gain_tol=WINDOW_GAIN)
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
         if log:
@@ -144,7 +158,7 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
 def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter: int,
         rel_tol: float, wall_s: float | None, log, mask: np.ndarray | None = None, *,
         stop_below: float | None = None, min_gain: float | None = None,
-        stall: bool = True) -> Polish:
+        stall: bool = True, gain_tol: float = CONVERGED_GAIN) -> Polish:
     """Levenberg-Marquardt in the span of B's columns (z = z0 + B y), on the residual rows
     weighted by ``mask`` (all of them by default; a window of the data is simulated only to
     its end, ``polish.horizon``: then its mesh states are NaN after the window, its sample
@@ -152,7 +166,9 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
     is below ``stop_below``, or when an accepted step gains less than ``min_gain``. With
     ``stall``, converged when the last ``STALL_STEPS`` steps gained less than ``STALL_GAIN``
     together, none of them backed off a trial that broke the timer order or did not
-    simulate (a fit pressed against that wall is not at a minimum)."""
+    simulate (a fit pressed against that wall is not at a minimum). Converged, too, when a
+    full Gauss-Newton step would gain less than ``rel_tol`` of the cost or ``gain_tol``
+    (``polish.at_minimum``)."""
     t0 = time.perf_counter()
     lo_z = np.array([f.lo for f in prob.free])
     hi_z = np.array([f.hi for f in prob.free])
@@ -180,7 +196,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         Jy = simulated_jacobian(prob, z, sharp, trajs, None if full else B, keep) * m[:, None]
         H, g = Jy.T @ Jy, Jy.T @ R
         y0 = z if full else np.zeros(B.shape[1])
-        if at_minimum(y0, g, H, lo, hi, cost, rel_tol):
+        if at_minimum(y0, g, H, lo, hi, cost, rel_tol, gain_tol):
             converged, msg = True, "converged"
             break
         accepted = blocked = False

@@ -96,3 +96,55 @@ def test_a_fit_pressed_against_the_timer_order_is_not_called_converged(toy, monk
     monkeypatch.setattr(shooting, "timers_ok", lambda prob, z: True)
     free = shooting.lm(_Prob(1), np.zeros(1), np.zeros(0), np.eye(1), 60, 1e-6, None, None)
     assert free.converged and free.z[0] == pytest.approx(50.0) and len(m.jacobians_at) > 0
+
+
+def _linear(A: np.ndarray, b: np.ndarray):
+    return (lambda z: A @ z - b), (lambda z: A)
+
+
+def _at_distance(A: np.ndarray, b: np.ndarray, d: float, rng) -> np.ndarray:
+    """A point whose Gauss-Newton step to the optimum of |A z - b|^2 / 2 is ``d`` long in
+    the metric of H = A'A (its predicted gain: d^2 / 2)."""
+    H = A.T @ A
+    z_opt = np.linalg.solve(H, A.T @ b)
+    u = rng.normal(size=len(z_opt))
+    return z_opt + d * u / np.sqrt(u @ H @ u)
+
+
+def test_a_fit_a_tenth_of_a_standard_error_from_its_minimum_has_arrived(toy):
+    # the predicted gain there is 0.005, below CONVERGED_GAIN: no step is taken
+    rng = np.random.default_rng(3)
+    A, b = rng.normal(size=(8, 3)) * 5.0, rng.normal(size=8) * 40.0
+    m = toy(*_linear(A, b))
+    z0 = _at_distance(A, b, 0.1, rng)
+    out = shooting.lm(_Prob(3), z0, np.zeros(0), np.eye(3), 20, 1e-6, None, None)
+    assert out.converged and out.iterations == 0 and len(m.jacobians_at) == 1
+    # control: the relative test alone (1e-6 of a cost of about 3000) steps on
+    again = shooting.lm(_Prob(3), z0, np.zeros(0), np.eye(3), 20, 1e-6, None, None,
+                        gain_tol=0.0)
+    assert again.converged and again.iterations >= 1
+    # and half a standard error away (a gain of 0.125) is not at the minimum either
+    far = shooting.lm(_Prob(3), _at_distance(A, b, 0.5, rng), np.zeros(0), np.eye(3), 20,
+                      1e-6, None, None)
+    assert far.converged and far.iterations >= 1
+
+
+def test_the_gain_tolerance_bounds_the_move_of_every_parameter_in_standard_errors():
+    # at_minimum's promise: a step it calls arrived moves no parameter by more than
+    # sqrt(2 gain_tol) of its standard error (sd_i = sqrt((H^-1)_ii)), whatever H is
+    from tuner.identify.polish import CONVERGED_GAIN, _decrease, at_minimum
+
+    rng = np.random.default_rng(11)
+    lo, hi = np.full(6, -np.inf), np.full(6, np.inf)
+    called = 0
+    for _ in range(300):
+        J = rng.normal(size=(10, 6)) @ np.diag(np.exp(rng.normal(0, 2, 6)))
+        H = J.T @ J
+        g = rng.normal(size=6) * np.exp(rng.normal(0, 2))
+        if not at_minimum(np.zeros(6), g, H, lo, hi, 1.0, 0.0):
+            continue
+        called += 1
+        s = _decrease(np.zeros(6), g, H, 0.0, lo, hi)[0]
+        sd = np.sqrt(np.diag(np.linalg.inv(H)))
+        assert np.max(np.abs(s) / sd) <= np.sqrt(2.0 * CONVERGED_GAIN) * (1 + 1e-6)
+    assert 20 < called < 280  # both sides of the test were drawn
