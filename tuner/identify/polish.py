@@ -502,7 +502,8 @@ def polish(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 
     Jacobian (``simulated_jacobian``) taken at the start, taken again once after a first step
     that lowered the cost by more than ``REFRESH_REL`` of it, and else kept (a chord method:
     each further step costs one simulation). Converged when the predicted
-    decrease of a full step is below ``rel_tol`` x the cost (far below one chi-square unit);
+    decrease of a full step is below ``rel_tol`` x the cost or ``CONVERGED_GAIN``
+    (``at_minimum``);
     stopped when no damped step lowers the simulated cost."""
     t0 = time.perf_counter()
     lo = np.array([f.lo for f in prob.free])

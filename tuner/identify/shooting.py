@@ -7,7 +7,8 @@ the same residuals, priors and bounds, the same CVODES simulation and sensitivit
 the polish (``polish.py``). Each iteration is one simulation (per trial step) and one
 sensitivity Jacobian. Damping follows the gain ratio (Nielsen): a step that does as well as
 its linear model predicts loosens the damping, a poor one tightens it. Converged when a full
-Gauss-Newton step would gain almost nothing, or when the last ``STALL_STEPS`` steps together
+Gauss-Newton step would gain almost nothing (``polish.CONVERGED_GAIN``: it would move no
+parameter by more than 0.14 of its standard error), or when the last ``STALL_STEPS`` steps together
 gained less than ``STALL_GAIN`` (a crawl along a valley the data cannot tell apart).
 """
 
@@ -79,7 +80,7 @@ def shoot(prob: Problem, z0: np.ndarray, sharp: np.ndarray, *, max_iter: int = 4
     tables first move as a whole (``level_basis``: a few levels instead of dozens of nodes,
     where a friction table and the counterweights trade against each other), then every
     parameter is free from there. Converged when a full Gauss-Newton step would lower the
-    cost by less than ``rel_tol`` of it (far below one chi-square unit), or when its steps
+    cost by less than ``rel_tol`` of it or ``polish.CONVERGED_GAIN``, or when its steps
     stall (``lm``'s ``stall``); stopped after ``max_iter`` Jacobians (the coarse stage:
     ``coarse_max_iter``) or ``wall_s`` seconds."""
     t0 = time.perf_counter()
