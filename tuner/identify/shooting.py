@@ -8,8 +8,8 @@ the polish (``polish.py``). Each iteration is one simulation (per trial step) an
 sensitivity Jacobian. Damping follows the gain ratio (Nielsen): a step that does as well as
 its linear model predicts loosens the damping, a poor one tightens it. Converged when a full
 Gauss-Newton step would gain almost nothing (``polish.CONVERGED_GAIN``: it would move no
-parameter by more than 0.14 of its standard error), or when the last ``STALL_STEPS`` steps together
-gained less than ``STALL_GAIN`` (a crawl along a valley the data cannot tell apart).
+parameter by more than 0.14 of its standard error), or when the last ``STALL_STEPS`` steps
+together gained less than ``STALL_GAIN`` (a crawl along a valley the data cannot tell apart).
 """
 
 from __future__ import annotations
