@@ -171,7 +171,24 @@ def simulate_states(m: model.TopFuel, p: np.ndarray, t_s: np.ndarray, rtol: floa
     return xs[:, -len(t_s):]
 
 
+OUTPUTS_CHUNK = 512  # points a call of the mapped outputs takes (``outputs_at``)
+
+
+@lru_cache(maxsize=8)
+def _outputs_map(m: model.TopFuel) -> ca.Function:
+    """The model's outputs mapped over ``OUTPUTS_CHUNK`` points, p shared: made once per
+    model (a map over a whole run's 5496-point grid took 0.2 s a call, p tiled)."""
+    return m.y.map(OUTPUTS_CHUNK, [False, True, False], [False])
+
+
 def outputs_at(m: model.TopFuel, xs: np.ndarray, p: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     """All outputs (ny x n) at states ``xs`` (nx x n)."""
     n = xs.shape[1]
-    return np.asarray(m.y.map(n)(xs, np.tile(p[:, None], (1, n)), np.asarray(t_s)[None, :]))
+    f = _outputs_map(m)
+    t = np.asarray(t_s, float).ravel()
+    out = np.empty((m.y.size1_out(0), n))
+    for a in range(0, n, OUTPUTS_CHUNK):  # the last chunk padded with its last point
+        b = min(a + OUTPUTS_CHUNK, n)
+        idx = np.minimum(np.arange(a, a + OUTPUTS_CHUNK), b - 1)
+        out[:, a:b] = np.asarray(f(xs[:, idx], p, t[None, idx]))[:, : b - a]
+    return out

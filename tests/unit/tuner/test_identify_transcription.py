@@ -49,3 +49,20 @@ def test_collocation_defects_are_small_on_the_cvodes_trajectory():
     # far smaller elsewhere
     assert np.median(np.abs(res)) < 1e-5
     assert np.abs(res).max() < 0.1
+
+
+def test_outputs_at_a_grid_longer_than_a_chunk_are_the_pointwise_outputs():
+    # outputs_at maps the outputs over OUTPUTS_CHUNK points and pads the last chunk: every
+    # column must be the model's own output at that point, the padding never read
+    ps = model.ParameterSet.load()
+    lay, p = model.build_layout(ps, model.Sharpness())
+    m = model.build_model(lay, "smooth")
+    n = 2 * tr.OUTPUTS_CHUNK + 37
+    t = np.linspace(0.0, 2.0, n)
+    xs = tr.simulate_states(m, p, t)
+    ys = tr.outputs_at(m, xs, p, t)
+    assert ys.shape == (m.y.size1_out(0), n)
+    for k in (0, tr.OUTPUTS_CHUNK - 1, tr.OUTPUTS_CHUNK, n - 38, n - 1):
+        one = np.asarray(m.y(xs[:, k], p, t[k])).ravel()
+        np.testing.assert_array_equal(ys[:, k], one)
+    assert len(set(np.round(ys[0, -40:], 12))) > 1  # the last chunk's columns differ
