@@ -160,22 +160,33 @@ def warm_start(prob: problem.Problem, z: np.ndarray | None) -> np.ndarray | None
 
 def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int,
                        log: Callable[[str], None] | None):
-    """Single shooting from the collocation's last point, then, only if that does not
-    converge, from the prior (the better converged result wins). The collocation's point
+    """Single shooting from the best of the collocation stages' end points (simulated), then,
+    only if that does not converge, from the prior (the better converged result wins). The
+    collocation's point
     first: on the campaign of unseen runs, LM from the prior ended in a worse basin on 5 of
     10 runs, and from far off it spends its whole budget (a smooth-model run: 124 s to cost
     5156 from the prior, 12 s to 1549 from the collocation's point)."""
     sharp = problem.sharpness_vector(model.Sharpness())
-    starts = []
-    z_c = sol.w[: prob.n_z]
-    if np.all(np.isfinite(z_c)) and np.any(z_c != 0.0):
-        starts.append(np.clip(z_c, [f.lo for f in prob.free], [f.hi for f in prob.free]))
-    starts.append(np.zeros(prob.n_z))
+    lo, hi = [f.lo for f in prob.free], [f.hi for f in prob.free]
+    # the collocation's point: of its stages' end points, the one whose simulation fits best
+    # (a later stage can end worse: a stage stopped climbing, a homotopy stage at wider
+    # widths; SYNTHETIC campaign run camp11 shot from a x8 stage's point, simulated cost
+    # 25622 against the Gauss-Newton point's 967, and ended at 1637 instead of 377.5)
+    ends = []
+    for z in [*sol.points, sol.w[: prob.n_z]]:
+        if np.all(np.isfinite(z)) and np.any(z != 0.0):
+            z = np.clip(z, lo, hi)
+            if not any(np.array_equal(z, e[1]) for e in ends):
+                r = polish_mod.simulate(prob, z, sharp)
+                ends.append((0.5 * float(r[0] @ r[0]) if r is not None else np.inf, z, r))
+    ends = [e for e in ends if np.isfinite(e[0])]
+    starts = [min(ends, key=lambda e: e[0])[1:]] if ends else []
+    starts.append((np.zeros(prob.n_z), None))
     best = None
-    for z in starts:
+    for z, r in starts:
         if best is not None and best.converged:
             break
-        r = polish_mod.simulate(prob, z, sharp)
+        r = polish_mod.simulate(prob, z, sharp) if r is None else r
         c0 = 0.5 * float(r[0] @ r[0]) if r is not None else np.inf
         if not np.isfinite(c0):
             continue

@@ -31,6 +31,12 @@ COLLOCATION_MAX_ITER = 25  # IPOPT iterations of all stages of one solve() toget
 EXTEND_MAX = 2
 EXTEND_REL = 0.01
 STAGE_WALL_S = 300.0  # safety net: IPOPT wall-time cap per stage
+# An exact-Hessian stage warm-started from the Gauss-Newton point is a polish: once its
+# objective has stayed above CLIMB_FACTOR x its start for CLIMB_ITERS iterations in a row it
+# is climbing away, and it is stopped (stage() then keeps the Gauss-Newton point). SYNTHETIC
+# campaign run camp11 (seed 2026): 909.7 -> 1383.5, 1274.0, 1256.2, 1732.1, 3832.9, 3344.4
+# ... 3032 after 17 iterations and 227 s [ours: the rule, not fitted to that run]
+CLIMB_FACTOR, CLIMB_ITERS = 1.5, 3
 COLLOCATION_WALL_S = 900.0  # safety net: all stages together; then single shooting (fit.py)
 
 
@@ -64,6 +70,7 @@ class Solution:
     build_s: float = 0.0
     polish: Polish | None = None  # set when the simulation polish lowered the cost
     fallback: Polish | None = None  # single shooting, run when the collocation failed
+    points: list[np.ndarray] = field(default_factory=list)  # z at each stage's end
 
     @property
     def collocation_success(self) -> bool:
@@ -356,6 +363,46 @@ def make_solver(prob: Problem, hessian: str = "gauss-newton", max_iter: int = 30
     return ca.nlpsol("fit", "ipopt", prob.nlp, opts)
 
 
+class _ClimbStop(ca.Callback):
+    """IPOPT's iteration callback (CasADi ``iteration_callback``): asks IPOPT to stop once the
+    objective has stayed above ``CLIMB_FACTOR`` x the stage's first for ``CLIMB_ITERS``
+    iterations in a row; ``reset`` before each stage."""
+
+    def __init__(self, n_x: int, n_g: int, n_p: int):
+        ca.Callback.__init__(self)
+        self.n = {"x": n_x, "lam_x": n_x, "g": n_g, "lam_g": n_g, "p": n_p, "lam_p": n_p,
+                  "f": 1}
+        self.reset()
+        self.construct("climb_stop", {})
+
+    def reset(self) -> None:
+        self.start, self.above, self.stopped = None, 0, False
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = self.n.get(ca.nlpsol_out(i), 0)
+        return ca.Sparsity.dense(n) if n else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        f = float(arg[ca.nlpsol_out().index("f")])
+        if self.start is None:
+            self.start = f
+        self.above = self.above + 1 if f > CLIMB_FACTOR * abs(self.start) else 0
+        self.stopped = self.stopped or self.above >= CLIMB_ITERS
+        return [1 if self.stopped else 0]
+
+
 def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ...] =
           (8.0, 3.0, 1.0), sharpness: model.Sharpness | None = None, max_iter: int = 150,
           gn_iter: int = 8, log: Callable[[str], None] | None = print,
@@ -378,6 +425,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     that ends on the iteration limit while its cost still falls goes on (``EXTEND_MAX``)."""
     t0 = time.perf_counter()
     solvers: dict[str, ca.Function] = {}
+    climb = _ClimbStop(len(prob.lbw), len(prob.lbg), len(sharpness_vector(model.Sharpness())))
 
     def get(kind: str, cap_s: float) -> ca.Function:
         its = min(gn_iter, max_iter) if (kind == "gauss-newton" and hessian == "gn-exact") \
@@ -390,7 +438,10 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                 extra.update({"warm_start_init_point": "yes", "mu_init": 1e-8,
                               "warm_start_bound_push": 1e-9,
                               "warm_start_mult_bound_push": 1e-9})
-            solvers[key] = make_solver(prob, kind, its, extra=extra)
+            solvers[key] = make_solver(
+                prob, kind, its, extra=extra,
+                casadi_opts={"iteration_callback": climb}
+                if kind == "exact" and hessian == "gn-exact" else None)
         return solvers[key]
 
     def left() -> float:
@@ -418,12 +469,17 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
             args["lam_g0"] = lam_init
         if lamx_init is not None:
             args["lam_x0"] = lamx_init
+        climb.reset()
         res = solver(**args)
         interrupt.check()  # IPOPT stopped by Ctrl-C ends as a failed stage: not a result
         st = solver.stats()
-        stg = Stage(factor, st.get("return_status", "unknown"), int(st.get("iter_count", 0)),
+        status = st.get("return_status", "unknown")
+        if climb.stopped and status == "User_Requested_Stop":
+            status = "Stopped_Climbing"
+        stg = Stage(factor, status, int(st.get("iter_count", 0)),
                     float(res["f"]), time.perf_counter() - t, kind)
         sol.stages.append(stg)
+        sol.points.append(np.asarray(res["x"]).ravel()[: prob.n_z].copy())
         if log:
             log(stg.line())
         return (stg, np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel(),

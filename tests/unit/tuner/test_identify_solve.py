@@ -101,3 +101,41 @@ def test_an_exact_stage_that_climbs_leaves_the_gauss_newton_point(prob, monkeypa
                          ("Maximum_Iterations_Exceeded", 850.0)])
     assert np.all(sol.w == 2.0) and not any("ended above" in ln for ln in lines)
     assert sol.cost_collocation == 850.0
+
+
+def _climb_stops(fs) -> list[int]:
+    cb = solve._ClimbStop(2, 1, 0)
+    out = []
+    for f in fs:
+        out.append(int(cb.eval([ca.DM.zeros(2), ca.DM(f), ca.DM.zeros(1), ca.DM.zeros(2),
+                                ca.DM.zeros(1), ca.DM.zeros(0)])[0]))
+    return out
+
+
+def test_the_climb_rule_stops_after_three_iterations_above_one_and_a_half_the_start():
+    # SYNTHETIC campaign run camp11's exact stage: 909.7 at its start, then climbing
+    assert _climb_stops([909.7, 1383.5, 1274.0, 1256.2, 1732.1, 3832.9, 3344.4]) == \
+        [0, 0, 0, 0, 0, 0, 1]
+    # controls: two iterations above, then back below, and a stage that falls, go on
+    assert _climb_stops([900.0, 1400.0, 1400.0, 1300.0, 1400.0, 1400.0, 1000.0]) == [0] * 7
+    assert _climb_stops([900.0, 850.0, 700.0, 650.0, 640.0]) == [0] * 5
+
+
+def test_the_climb_stop_ends_an_ipopt_solve_whose_objective_climbs():
+    # min x^2 subject to x^3 = 1000 from x = 0.1: the objective climbs from 0.01 to 100
+    x = ca.MX.sym("x")
+    nlp = {"x": x, "f": x**2, "g": x**3 - 1000.0}
+
+    def run(opts):
+        s = ca.nlpsol("toy", "ipopt", nlp, {"ipopt.print_level": 0, "ipopt.sb": "yes",
+                                           "print_time": False, **opts})
+        r = s(x0=0.1, lbg=0.0, ubg=0.0)
+        return s.stats()["return_status"], s.stats()["iter_count"], float(r["x"])
+
+    cb = solve._ClimbStop(1, 1, 0)
+    status, its, _ = run({"iteration_callback": cb})
+    assert status == "User_Requested_Stop" and cb.stopped and its == solve.CLIMB_ITERS
+    # control: without it IPOPT climbs on to the solution
+    status, its_free, x_end = run({})
+    assert status == "Solve_Succeeded" and x_end == pytest.approx(10.0)
+    assert its_free > its

@@ -1,0 +1,62 @@
+"""The shooting fallback after a failed collocation (tuner/identify/fit.py
+``_shooting_fallback``) starts from the stage end point whose simulation fits best, not the
+last stage's: a stage stopped climbing, or a homotopy stage at wider widths, can end worse
+than an earlier one (SYNTHETIC campaign run camp11, seed 2026)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tuner.identify import fit, solve
+
+
+@dataclass
+class _Free:
+    lo: float = -10.0
+    hi: float = 10.0
+
+
+class _Prob:
+    n_z = 2
+    free = [_Free(), _Free()]
+
+
+@dataclass
+class _Shot:
+    z: np.ndarray
+    converged: bool = True
+    cost: float = 1.0
+
+    def line(self) -> str:
+        return "shot"
+
+
+def _fallback_start(monkeypatch, points: list[np.ndarray], last: np.ndarray) -> np.ndarray:
+    # the simulated cost of a start: its distance from (1, 1), squared
+    monkeypatch.setattr(fit.polish_mod, "simulate",
+                        lambda prob, z, sharp: (np.asarray(z, float) - 1.0, None, None, None))
+    started = []
+
+    def shoot(prob, z, sharp, max_iter):
+        started.append(np.asarray(z, float).copy())
+        return _Shot(z)
+
+    monkeypatch.setattr(fit.shooting_mod, "shoot", shoot)
+    sol = solve.Solution(np.concatenate([last, np.zeros(5)]), np.zeros(0), points=points)
+    fit._shooting_fallback(_Prob(), sol, 40, None)
+    return started[0]
+
+
+def test_the_fallback_starts_from_the_stage_end_that_fits_best(monkeypatch):
+    gn, climbed, wide = np.array([1.2, 0.9]), np.array([4.0, -3.0]), np.array([2.5, 2.5])
+    z = _fallback_start(monkeypatch, [gn, climbed, wide], last=wide)
+    np.testing.assert_array_equal(z, gn)
+    # (the old rule, the last stage's point, started at wide); with the best point last, it
+    # is the start as before
+    z = _fallback_start(monkeypatch, [climbed, wide, gn], last=gn)
+    np.testing.assert_array_equal(z, gn)
+    # and with no stage points, the solution's own point
+    z = _fallback_start(monkeypatch, [], last=wide)
+    np.testing.assert_array_equal(z, wide)
