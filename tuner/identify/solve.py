@@ -422,7 +422,9 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     of all stages; deterministic), and a wall-time safety cap (``STAGE_WALL_S``, and what is
     left of ``wall_s``); a failed homotopy stage does not end the homotopy: the next, sharper
     stage starts from the last point that converged. With ``extend``, an exact-Hessian stage
-    that ends on the iteration limit while its cost still falls goes on (``EXTEND_MAX``)."""
+    that ends on the iteration limit while its cost still falls goes on (``EXTEND_MAX``); one
+    that climbs is stopped (``CLIMB_FACTOR``, ``CLIMB_ITERS``). ``Solution.points`` holds
+    the free values at every stage's end (the shooting fallback starts from the best)."""
     t0 = time.perf_counter()
     solvers: dict[str, ca.Function] = {}
     climb = _ClimbStop(len(prob.lbw), len(prob.lbg), len(sharpness_vector(model.Sharpness())))
