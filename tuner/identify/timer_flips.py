@@ -55,8 +55,9 @@ def releases_s(prob: Problem, z: np.ndarray, sharp: np.ndarray, sim: tuple | Non
     out = []
     for r, rn in enumerate(prob.runs):
         grid = prob.extras["polish_sims"][r].grid
-        ys = outputs_at(rn.m, sim[3][r] * rn.x_scale[:, None], prob.p_of(z, r, sharp), grid)
-        out.append(release_times_s(grid, ys[rn.m.outputs.index("fingers_free")]))
+        free = outputs_at(rn.m, sim[3][r] * rn.x_scale[:, None], prob.p_of(z, r, sharp), grid,
+                          ("fingers_free",))[0]
+        out.append(release_times_s(grid, free))
     return out
 
 

@@ -174,19 +174,27 @@ def simulate_states(m: model.TopFuel, p: np.ndarray, t_s: np.ndarray, rtol: floa
 OUTPUTS_CHUNK = 512  # points a call of the mapped outputs takes (``outputs_at``)
 
 
-@lru_cache(maxsize=8)
-def _outputs_map(m: model.TopFuel) -> ca.Function:
-    """The model's outputs mapped over ``OUTPUTS_CHUNK`` points, p shared: made once per
-    model (a map over a whole run's 5496-point grid took 0.2 s a call, p tiled)."""
-    return m.y.map(OUTPUTS_CHUNK, [False, True, False], [False])
+@lru_cache(maxsize=16)
+def _outputs_map(m: model.TopFuel, names: tuple[str, ...] | None = None) -> ca.Function:
+    """The model's outputs (``names``: only those) mapped over ``OUTPUTS_CHUNK`` points, p
+    shared: made once per model (a map over a whole run's 5496-point grid took 0.2 s a
+    call, p tiled)."""
+    f = m.y
+    if names is not None:
+        ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+        rows = [m.outputs.index(c) for c in names]
+        f = ca.Function("ysel", ins, [f(*ins)[rows]])
+    return f.map(OUTPUTS_CHUNK, [False, True, False], [False])
 
 
-def outputs_at(m: model.TopFuel, xs: np.ndarray, p: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """All outputs (ny x n) at states ``xs`` (nx x n)."""
+def outputs_at(m: model.TopFuel, xs: np.ndarray, p: np.ndarray, t_s: np.ndarray,
+               names: tuple[str, ...] | None = None) -> np.ndarray:
+    """All outputs (ny x n; ``names``: only those, in that order) at states ``xs``
+    (nx x n)."""
     n = xs.shape[1]
-    f = _outputs_map(m)
+    f = _outputs_map(m, names)
     t = np.asarray(t_s, float).ravel()
-    out = np.empty((m.y.size1_out(0), n))
+    out = np.empty((f.size1_out(0), n))
     for a in range(0, n, OUTPUTS_CHUNK):  # the last chunk padded with its last point
         b = min(a + OUTPUTS_CHUNK, n)
         idx = np.minimum(np.arange(a, a + OUTPUTS_CHUNK), b - 1)

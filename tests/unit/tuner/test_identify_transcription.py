@@ -66,3 +66,16 @@ def test_outputs_at_a_grid_longer_than_a_chunk_are_the_pointwise_outputs():
         one = np.asarray(m.y(xs[:, k], p, t[k])).ravel()
         np.testing.assert_array_equal(ys[:, k], one)
     assert len(set(np.round(ys[0, -40:], 12))) > 1  # the last chunk's columns differ
+
+
+def test_outputs_at_named_outputs_are_those_rows_of_all_outputs():
+    ps = model.ParameterSet.load()
+    lay, p = model.build_layout(ps, model.Sharpness())
+    m = model.build_model(lay, "smooth")
+    t = np.linspace(0.0, 3.0, tr.OUTPUTS_CHUNK + 5)
+    xs = tr.simulate_states(m, p, t)
+    every = tr.outputs_at(m, xs, p, t)
+    names = ("fingers_free", m.outputs[0])
+    some = tr.outputs_at(m, xs, p, t, names)
+    np.testing.assert_array_equal(some, every[[m.outputs.index(c) for c in names]])
+    assert np.ptp(some[0]) > 1.0  # fingers let go over these 3 s
