@@ -171,12 +171,14 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
     # the collocation's point: of its stages' end points, the one whose simulation fits best
     # (a later stage can end worse: a stage stopped climbing, a homotopy stage at wider
     # widths; SYNTHETIC campaign run camp11 shot from a x8 stage's point, simulated cost
-    # 25622 against the Gauss-Newton point's 967, and ended at 1637 instead of 377.5)
+    # 25622 against the Gauss-Newton point's 967, and ended at 1637 instead of 377.5); only
+    # points in the timer order (a failed stage can end outside it, and LM cannot leave it)
     ends = []
     for z in [*sol.points, sol.w[: prob.n_z]]:
         if np.all(np.isfinite(z)) and np.any(z != 0.0):
             z = np.clip(z, lo, hi)
-            if not any(np.array_equal(z, e[1]) for e in ends):
+            if polish_mod.timers_ok(prob, z) and not any(np.array_equal(z, e[1])
+                                                         for e in ends):
                 r = polish_mod.simulate(prob, z, sharp)
                 ends.append((0.5 * float(r[0] @ r[0]) if r is not None else np.inf, z, r))
     ends = [e for e in ends if np.isfinite(e[0])]

@@ -237,7 +237,7 @@ def lm(prob: Problem, z0: np.ndarray, sharp: np.ndarray, B: np.ndarray, max_iter
         if not accepted:
             msg = "no further decrease"
             # at a minimum the full step predicts no gain either: judge by the model
-            converged = at_minimum(y0, Jy.T @ R, Jy.T @ Jy, lo, hi, cost, 1e-3)
+            converged = at_minimum(y0, Jy.T @ R, Jy.T @ Jy, lo, hi, cost, 1e-3, gain_tol)
             break
         if wall_s is not None and time.perf_counter() - t0 > wall_s:
             msg = f"stopped at the {wall_s:g} s cap"

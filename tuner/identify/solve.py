@@ -14,6 +14,7 @@ import numpy as np
 import model
 from tuner import interrupt
 
+from . import polish as polish_mod
 from .polish import Polish
 from .problem import Problem, sharpness_vector
 
@@ -31,11 +32,15 @@ COLLOCATION_MAX_ITER = 25  # IPOPT iterations of all stages of one solve() toget
 EXTEND_MAX = 2
 EXTEND_REL = 0.01
 STAGE_WALL_S = 300.0  # safety net: IPOPT wall-time cap per stage
-# An exact-Hessian stage warm-started from the Gauss-Newton point is a polish: once its
-# objective has stayed above CLIMB_FACTOR x its start for CLIMB_ITERS iterations in a row it
-# is climbing away, and it is stopped (stage() then keeps the Gauss-Newton point). SYNTHETIC
-# campaign run camp11 (seed 2026): 909.7 -> 1383.5, 1274.0, 1256.2, 1732.1, 3832.9, 3344.4
-# ... 3032 after 17 iterations and 227 s [ours: the rule, not fitted to that run]
+# An exact-Hessian stage warm-started from the Gauss-Newton point is a polish. That point is
+# often infeasible (its defects unmet), and restoring feasibility raises the objective; but
+# the model simulated at the point's parameters is a feasible trajectory of known cost. Once
+# the objective has stayed above CLIMB_FACTOR x that cost (and x its start) for CLIMB_ITERS
+# iterations in a row, the stage is climbing to fits worse than the simulation already has,
+# and it is stopped (stage() then keeps the Gauss-Newton point). SYNTHETIC campaign run
+# camp11 (seed 2026): from 909.7 (simulated 967.5; max defect 7.5) to 1383.5, 1274.0,
+# 1256.2, 1732.1, 3832.9, 3344.4, ... 3032 after 17 iterations and 227 s [ours: the rule,
+# not fitted to that run]
 CLIMB_FACTOR, CLIMB_ITERS = 1.5, 3
 COLLOCATION_WALL_S = 900.0  # safety net: all stages together; then single shooting (fit.py)
 
@@ -365,8 +370,9 @@ def make_solver(prob: Problem, hessian: str = "gauss-newton", max_iter: int = 30
 
 class _ClimbStop(ca.Callback):
     """IPOPT's iteration callback (CasADi ``iteration_callback``): asks IPOPT to stop once the
-    objective has stayed above ``CLIMB_FACTOR`` x the stage's first for ``CLIMB_ITERS``
-    iterations in a row; ``reset`` before each stage."""
+    objective has stayed above ``CLIMB_FACTOR`` x the larger of the stage's first and
+    ``reference`` (the simulated cost at the start's parameters) for ``CLIMB_ITERS`` calls
+    in a row (restoration iterations count); ``reset`` before each stage."""
 
     def __init__(self, n_x: int, n_g: int, n_p: int):
         ca.Callback.__init__(self)
@@ -375,8 +381,9 @@ class _ClimbStop(ca.Callback):
         self.reset()
         self.construct("climb_stop", {})
 
-    def reset(self) -> None:
+    def reset(self, reference: float | None = None) -> None:
         self.start, self.above, self.stopped = None, 0, False
+        self.reference = reference if reference is not None and np.isfinite(reference) else 0.0
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -398,7 +405,8 @@ class _ClimbStop(ca.Callback):
         f = float(arg[ca.nlpsol_out().index("f")])
         if self.start is None:
             self.start = f
-        self.above = self.above + 1 if f > CLIMB_FACTOR * abs(self.start) else 0
+        level = max(abs(self.start), self.reference)
+        self.above = self.above + 1 if f > CLIMB_FACTOR * level else 0
         self.stopped = self.stopped or self.above >= CLIMB_ITERS
         return [1 if self.stopped else 0]
 
@@ -462,7 +470,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
     w_start = prob.w0 if w0 is None else w0
     sol = Solution(w_start.copy(), np.zeros(len(prob.lbg)))
 
-    def run(kind, factor, w_init, lam_init=None, lamx_init=None):
+    def run(kind, factor, w_init, lam_init=None, lamx_init=None, climb_ref=None):
         solver = get(kind, max(1.0, min(STAGE_WALL_S, left())))
         t = time.perf_counter()
         args = dict(x0=w_init, p=base * factor, lbx=prob.lbw, ubx=prob.ubw, lbg=prob.lbg,
@@ -471,7 +479,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
             args["lam_g0"] = lam_init
         if lamx_init is not None:
             args["lam_x0"] = lamx_init
-        climb.reset()
+        climb.reset(climb_ref)
         res = solver(**args)
         interrupt.check()  # IPOPT stopped by Ctrl-C ends as a failed stage: not a result
         st = solver.stats()
@@ -499,7 +507,9 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                     f"{prob.n_data} observations): no exact-Hessian polish")
             return stg, w, lam
         before, gn = stg.cost, (stg, w, lam)
-        stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
+        sim = polish_mod.simulate(prob, w[: prob.n_z], base * factor)  # the climb's yardstick
+        ref = 0.5 * float(sim[0] @ sim[0]) if sim is not None else None
+        stg, w, lam, lamx = run("exact", factor, w, lam, lamx, ref)
         while extend and extended[0] < EXTEND_MAX:  # still falling at the iteration limit
             if not (stg.status == "Maximum_Iterations_Exceeded" and np.isfinite(stg.cost)
                     and stg.cost < (1.0 - EXTEND_REL) * before) or left() <= 5.0:
@@ -510,7 +520,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                 log(f"  the cost still falls ({before:.6g} -> {stg.cost:.6g}): "
                     f"{iter_budget} more IPOPT iterations")
             before = stg.cost
-            stg, w, lam, lamx = run("exact", factor, w, lam, lamx)
+            stg, w, lam, lamx = run("exact", factor, w, lam, lamx, ref)
         if not stg.success and not stg.cost <= gn[0].cost:  # it climbed: not a better start
             if log:
                 log(f"  the exact Hessian ended above the Gauss-Newton point ({stg.cost:.6g} "

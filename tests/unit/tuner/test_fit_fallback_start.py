@@ -33,10 +33,13 @@ class _Shot:
         return "shot"
 
 
-def _fallback_start(monkeypatch, points: list[np.ndarray], last: np.ndarray) -> np.ndarray:
-    # the simulated cost of a start: its distance from (1, 1), squared
+def _fallback_start(monkeypatch, points: list[np.ndarray], last: np.ndarray,
+                    order=lambda z: True) -> np.ndarray:
+    # the simulated cost of a start: its distance from (1, 1), squared; ``order``: the timer
+    # order holds at z
     monkeypatch.setattr(fit.polish_mod, "simulate",
                         lambda prob, z, sharp: (np.asarray(z, float) - 1.0, None, None, None))
+    monkeypatch.setattr(fit.polish_mod, "timers_ok", lambda prob, z: order(z))
     started = []
 
     def shoot(prob, z, sharp, max_iter):
@@ -60,3 +63,14 @@ def test_the_fallback_starts_from_the_stage_end_that_fits_best(monkeypatch):
     # and with no stage points, the solution's own point
     z = _fallback_start(monkeypatch, [], last=wide)
     np.testing.assert_array_equal(z, wide)
+
+
+def test_the_fallback_skips_a_stage_end_outside_the_timer_order(monkeypatch):
+    # a failed stage can end with the timers out of order; LM cannot leave such a start
+    gn, out_of_order = np.array([1.6, 1.6]), np.array([1.1, 1.0])
+    z = _fallback_start(monkeypatch, [gn, out_of_order], last=out_of_order,
+                        order=lambda z: z[0] > 1.5)
+    np.testing.assert_array_equal(z, gn)
+    # control: with the order kept it is the best point, and the start
+    z = _fallback_start(monkeypatch, [gn, out_of_order], last=out_of_order)
+    np.testing.assert_array_equal(z, out_of_order)

@@ -121,21 +121,27 @@ def test_the_climb_rule_stops_after_three_iterations_above_one_and_a_half_the_st
     assert _climb_stops([900.0, 850.0, 700.0, 650.0, 640.0]) == [0] * 5
 
 
-def test_the_climb_stop_ends_an_ipopt_solve_whose_objective_climbs():
-    # min x^2 subject to x^3 = 1000 from x = 0.1: the objective climbs from 0.01 to 100
+def test_the_climb_stop_judges_a_climb_by_the_simulated_cost_of_the_start():
+    # min x^2 subject to x^3 = 1000 from x = 0.1: the objective climbs from 0.01 to 100 as
+    # IPOPT restores feasibility. Against the feasible cost of the start's parameters (here
+    # 100: what simulating them gives) that is no climb: the solve runs to its solution
     x = ca.MX.sym("x")
     nlp = {"x": x, "f": x**2, "g": x**3 - 1000.0}
+    cb = solve._ClimbStop(1, 1, 0)
+    s = ca.nlpsol("toy", "ipopt", nlp, {"ipopt.print_level": 0, "ipopt.sb": "yes",
+                                       "print_time": False, "iteration_callback": cb})
 
-    def run(opts):
-        s = ca.nlpsol("toy", "ipopt", nlp, {"ipopt.print_level": 0, "ipopt.sb": "yes",
-                                           "print_time": False, **opts})
+    def run(reference):
+        cb.reset(reference)
         r = s(x0=0.1, lbg=0.0, ubg=0.0)
         return s.stats()["return_status"], s.stats()["iter_count"], float(r["x"])
 
-    cb = solve._ClimbStop(1, 1, 0)
-    status, its, _ = run({"iteration_callback": cb})
+    status, its_free, x_end = run(100.0)
+    assert status == "Solve_Succeeded" and x_end == pytest.approx(10.0) and not cb.stopped
+    # against a start whose simulation fits at 1.0 the same path climbs: stopped after
+    # CLIMB_ITERS iterations above 1.5
+    status, its, _ = run(1.0)
     assert status == "User_Requested_Stop" and cb.stopped and its == solve.CLIMB_ITERS
-    # control: without it IPOPT climbs on to the solution
-    status, its_free, x_end = run({})
-    assert status == "Solve_Succeeded" and x_end == pytest.approx(10.0)
     assert its_free > its
+    # and with no simulation (None) the objective's own start is the yardstick
+    assert run(None)[0] == "User_Requested_Stop"
