@@ -145,3 +145,59 @@ def test_the_climb_stop_judges_a_climb_by_the_simulated_cost_of_the_start():
     assert its_free > its
     # and with no simulation (None) the objective's own start is the yardstick
     assert run(None)[0] == "User_Requested_Stop"
+
+
+class _Climbing(_Scripted):
+    """A scripted solver that feeds its iteration callback (when it was given one) a
+    climbing objective and stops when the callback asks."""
+
+    def __init__(self, n_w, n_g, script, callback, trace):
+        super().__init__(n_w, n_g, script)
+        self.callback, self.trace = callback, trace
+
+    def __call__(self, **args):
+        out = super().__call__(**args)
+        if self.callback is not None:
+            for k, f in enumerate(self.trace):
+                ret = self.callback.eval([ca.DM.zeros(self.n_w), ca.DM(f),
+                                          ca.DM.zeros(self.n_g), ca.DM.zeros(self.n_w),
+                                          ca.DM.zeros(self.n_g), ca.DM.zeros(
+                                              self.callback.n["lam_p"])])
+                if int(ret[0]):
+                    self.last = {"return_status": "User_Requested_Stop", "iter_count": k}
+                    out["f"] = f
+                    break
+        return out
+
+
+def test_solve_hands_the_climb_stop_to_its_exact_stages_against_the_simulated_start(
+        prob, monkeypatch):
+    def solved(simulated_cost):
+        made = []
+
+        def make(prob_, kind, its, extra=None, casadi_opts=None):
+            cb = (casadi_opts or {}).get("iteration_callback")
+            made.append((kind, cb is not None))
+            return _Climbing(prob.w0.size, prob.lbg.size, [
+                ("Maximum_Iterations_Exceeded", 900.0),
+                ("Maximum_Iterations_Exceeded", 1800.0)][len(made) - 1:], cb,
+                [900.0, 1400.0, 1600.0, 1700.0, 1800.0])
+
+        monkeypatch.setattr(solve, "make_solver", make)
+        # the stage start's parameters simulated: a residual of cost simulated_cost
+        monkeypatch.setattr(solve.polish_mod, "simulate", lambda p, z, s: (
+            np.array([np.sqrt(2.0 * simulated_cost)]), None, None, None))
+        sol = solve.solve(prob, homotopy=(), log=None, w0=prob.w0, iter_budget=8,
+                          extend=False)
+        return sol, made
+
+    # against a start that simulates at 1000 the objective stays above 1500 for three
+    # iterations: stopped, the Gauss-Newton point kept; only the exact stage had the callback
+    sol, made = solved(1000.0)
+    assert made == [("gauss-newton", False), ("exact", True)]
+    assert [st.status for st in sol.stages][:2] == ["Maximum_Iterations_Exceeded",
+                                                    "Stopped_Climbing"]
+    assert len(sol.points) == 2 and np.all(sol.w == 1.0)
+    # control: against a start that simulates at 1200 (a yardstick of 1800) it is no climb
+    sol, _ = solved(1200.0)
+    assert "Stopped_Climbing" not in [st.status for st in sol.stages]
