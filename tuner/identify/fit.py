@@ -162,10 +162,9 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
                        log: Callable[[str], None] | None):
     """Single shooting from the best of the collocation stages' end points (simulated), then,
     only if that does not converge, from the prior (the better converged result wins). The
-    collocation's point
-    first: on the campaign of unseen runs, LM from the prior ended in a worse basin on 5 of
-    10 runs, and from far off it spends its whole budget (a smooth-model run: 124 s to cost
-    5156 from the prior, 12 s to 1549 from the collocation's point)."""
+    collocation's point first: on the campaign of unseen runs, LM from the prior ended in a
+    worse basin on 5 of 10 runs, and from far off it spends its whole budget (a smooth-model
+    run: 124 s to cost 5156 from the prior, 12 s to 1549 from the collocation's point)."""
     sharp = problem.sharpness_vector(model.Sharpness())
     lo, hi = [f.lo for f in prob.free], [f.hi for f in prob.free]
     # the collocation's point: of its stages' end points, the one whose simulation fits best

@@ -393,11 +393,12 @@ def _sens_functions(prob: Problem, r: int, ns: int, n_samples: int) -> _RunSens:
         x0j = ca.Function("x0j", [zs, shs], [ca.jacobian(x0, za)])
         once = [False, True, True, False]  # z and sharpness: not mapped
         n_chunk = SENS_CHUNK + 1
-        fj_chunk = next((v.fj for (q, _), v in cache.items() if q == r), None) or _Buffered(
-            fj.map(n_chunk, [False, True, False], [False, False]),
-            [(n_chunk, nx, nx), (n_chunk, nx, nt)], fj)
+        chunks = prob.extras.setdefault("polish_fj_chunk", {})  # one per run, every horizon
+        if r not in chunks:
+            chunks[r] = _Buffered(fj.map(n_chunk, [False, True, False], [False, False]),
+                                  [(n_chunk, nx, nx), (n_chunk, nx, nt)], fj)
         cache[(r, n_samples)] = _RunSens(
-            fj_chunk, fj_lift,
+            chunks[r], fj_lift,
             _Buffered(yj.map(n_samples, once, [False, False, False]),
                       [(n_samples, ny, nx), (n_samples, ny, na), (n_samples, ny, 1)], yj),
             _Buffered(x0j, [(1, nx, na)]), act, targets, M_lin[targets], M_log[targets])

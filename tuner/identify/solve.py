@@ -372,18 +372,28 @@ class _ClimbStop(ca.Callback):
     """IPOPT's iteration callback (CasADi ``iteration_callback``): asks IPOPT to stop once the
     objective has stayed above ``CLIMB_FACTOR`` x the larger of the stage's first and
     ``reference`` (the simulated cost at the start's parameters) for ``CLIMB_ITERS`` calls
-    in a row (restoration iterations count); ``reset`` before each stage."""
+    in a row (restoration iterations count); ``reset`` before each stage. ``reference`` may
+    be a function, called once, when the objective first rises above its start's level:
+    a stage that never climbs costs no simulation."""
 
     def __init__(self, n_x: int, n_g: int, n_p: int):
         ca.Callback.__init__(self)
         self.n = {"x": n_x, "lam_x": n_x, "g": n_g, "lam_g": n_g, "p": n_p, "lam_p": n_p,
                   "f": 1}
+        self.i_f = ca.nlpsol_out().index("f")
         self.reset()
         self.construct("climb_stop", {})
 
-    def reset(self, reference: float | None = None) -> None:
+    def reset(self, reference: float | Callable[[], float | None] | None = None) -> None:
         self.start, self.above, self.stopped = None, 0, False
-        self.reference = reference if reference is not None and np.isfinite(reference) else 0.0
+        self._reference = reference
+
+    def _level(self) -> float:
+        """The larger of the start and the reference (evaluated once, when first needed)."""
+        if callable(self._reference):
+            self._reference = self._reference()
+        ref = self._reference
+        return max(abs(self.start), ref if ref is not None and np.isfinite(ref) else 0.0)
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -402,11 +412,11 @@ class _ClimbStop(ca.Callback):
         return ca.Sparsity.dense(n) if n else ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        f = float(arg[ca.nlpsol_out().index("f")])
+        f = float(arg[self.i_f])
         if self.start is None:
             self.start = f
-        level = max(abs(self.start), self.reference)
-        self.above = self.above + 1 if f > CLIMB_FACTOR * level else 0
+        climbs = f > CLIMB_FACTOR * abs(self.start) and f > CLIMB_FACTOR * self._level()
+        self.above = self.above + 1 if climbs else 0
         self.stopped = self.stopped or self.above >= CLIMB_ITERS
         return [1 if self.stopped else 0]
 
@@ -507,8 +517,12 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
                     f"{prob.n_data} observations): no exact-Hessian polish")
             return stg, w, lam
         before, gn = stg.cost, (stg, w, lam)
-        sim = polish_mod.simulate(prob, w[: prob.n_z], base * factor)  # the climb's yardstick
-        ref = 0.5 * float(sim[0] @ sim[0]) if sim is not None else None
+        z_gn = w[: prob.n_z].copy()
+
+        def ref() -> float | None:  # the climb's yardstick, simulated only if it is needed
+            sim = polish_mod.simulate(prob, z_gn, base * factor)
+            return 0.5 * float(sim[0] @ sim[0]) if sim is not None else None
+
         stg, w, lam, lamx = run("exact", factor, w, lam, lamx, ref)
         while extend and extended[0] < EXTEND_MAX:  # still falling at the iteration limit
             if not (stg.status == "Maximum_Iterations_Exceeded" and np.isfinite(stg.cost)

@@ -9,6 +9,7 @@ the state variables), so samples need not lie on the mesh.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -188,11 +189,11 @@ def _outputs_map(m: model.TopFuel, names: tuple[str, ...] | None = None) -> ca.F
 
 
 def outputs_at(m: model.TopFuel, xs: np.ndarray, p: np.ndarray, t_s: np.ndarray,
-               names: tuple[str, ...] | None = None) -> np.ndarray:
+               names: Sequence[str] | None = None) -> np.ndarray:
     """All outputs (ny x n; ``names``: only those, in that order) at states ``xs``
     (nx x n)."""
     n = xs.shape[1]
-    f = _outputs_map(m, names)
+    f = _outputs_map(m, None if names is None else tuple(names))
     t = np.asarray(t_s, float).ravel()
     out = np.empty((f.size1_out(0), n))
     for a in range(0, n, OUTPUTS_CHUNK):  # the last chunk padded with its last point
