@@ -421,9 +421,55 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     stages = [(LAUNCH_LAST_S, w, SHOOT_STAGE_MAX_ITER) for w in STAGE_WINDOWS_S
               if w < t_end - 0.3]
     t1 = time.perf_counter()
+    points: list[np.ndarray] = []
+    its = min(max_iter, SHOOTING_MAX_ITER)
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
-                               max_iter=min(max_iter, SHOOTING_MAX_ITER), log=log)
-    sh.label = "single shooting over growing windows (sensitivity LM)"
+                               max_iter=its, points=points, log=log)
+    sh, r, why = _settle(prob, sh, target, log)
+    finer = _finer_windows(stages)
+    if why != "" and points and len(finer) > len(stages):
+        # a step of the window ladder too long for this run: the ladder in halves, from the
+        # first window's point (the same first window)
+        if log:
+            log(f"  shooting ends {f'off the noise floor ({why})' if why else 'unconverged'}"
+                f": again over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
+        sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its, z0=points[0],
+                                    log=log)
+        sh2, r2, why2 = _settle(prob, sh2, target, log, " (finer windows)")
+        if r2 is not None and (r is None or sh2.cost < sh.cost):
+            sh, r, why = sh2, r2, why2
+    if r is None:
+        if log:
+            log("  shooting did not converge: the collocation fits")
+        return None, None
+    launch_in = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
+    if why:
+        if log:
+            log(f"  shooting ends off the noise floor ({why}): the collocation fits")
+        return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1)
+    worst = noise_mod.misfit_over_noise(prob, r[0])[0]
+    res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
+    more = " (finer windows)" if "finer" in sh.label else ""
+    res.method = (f"single shooting over growing windows{more} (every channel within "
+                  f"{worst:.2f}x the noise the log shows)")
+    res.launch_fitted = launch_in
+    return res, None
+
+
+def _finer_windows(stages: list[tuple]) -> list[tuple]:
+    """The window ladder with a window halfway between each two of its windows' ends."""
+    out = list(stages[:1])
+    for (a, b0, n), (_, b1, _) in zip(stages, stages[1:], strict=False):
+        out += [(a, 0.5 * (b0 + b1), n), (a, b1, n)]
+    return out
+
+
+def _settle(prob, sh, target, log, more: str = ""
+            ) -> tuple[object, tuple | None, str | None]:
+    """A windowed shooting fit judged: (the fit, with a timer tried across the finger
+    release it ended next to; its simulation, None unless it converged; why it is off the
+    noise floor: "" at the floor, None unless it converged)."""
+    sh.label = f"single shooting over growing windows{more} (sensitivity LM)"
     r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
     if r is not None:  # a timer ended next to a finger release: the other side tried
         flipped = timer_flips.across_releases(prob, sh, target, log, sim=r)
@@ -432,24 +478,13 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     if log:
         log(sh.line())
     if r is None:
-        if log:
-            log("  shooting did not converge: the collocation fits")
-        return None, None
+        return sh, None, None
     worst, where = noise_mod.misfit_over_noise(prob, r[0])
     launch, lwhere = _launch_misfit(prob, r[0])
     why = (f"{where} at {worst:.2f}x the noise the log shows" if worst > SHOOT_ACCEPT_NOISE
            else f"the launch missed by {launch:.1f} sigma RMS ({lwhere})"
            if launch > LAUNCH_MISFIT_SIGMA else "")
-    launch_in = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
-    if why:
-        if log:
-            log(f"  shooting ends off the noise floor ({why}): the collocation fits")
-        return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1)
-    res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
-    res.method = (f"single shooting over growing windows (every channel within "
-                  f"{worst:.2f}x the noise the log shows)")
-    res.launch_fitted = launch_in
-    return res, None
+    return sh, r, why
 
 
 def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,

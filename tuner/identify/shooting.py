@@ -124,19 +124,21 @@ def data_mask(prob: Problem, t_end_s: float | None, t_start_s: float | None = No
 
 def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, float | None,
                                                                    int]],
-             *, coarse_max_iter: int = 5, max_iter: int = 60,
+             *, coarse_max_iter: int = 5, max_iter: int = 60, z0: np.ndarray | None = None,
+             points: list[np.ndarray] | None = None,
              log: Callable[[str], None] | None = None) -> Polish:
-    """Levenberg-Marquardt over growing data windows, from the prior: ``stages`` of
-    (t_start, t_end, Jacobians) each start from the last one's point (the first with the
-    tables as levels for ``coarse_max_iter`` steps), then all the data for ``max_iter``
-    Jacobians. The result is the last stage's. Each window is simulated to its end only
-    (``polish.horizon``): the same cost in a fraction of the time."""
+    """Levenberg-Marquardt over growing data windows, from the prior (or from ``z0``):
+    ``stages`` of (t_start, t_end, Jacobians) each start from the last one's point (the
+    first, from the prior, with the tables as levels for ``coarse_max_iter`` steps), then
+    all the data for ``max_iter`` Jacobians. The result is the last stage's; ``points``, if
+    given, receives the point each window stage ends at. Each window is simulated to its
+    end only (``polish.horizon``): the same cost in a fraction of the time."""
     t0 = time.perf_counter()
-    z = np.zeros(prob.n_z)
+    z = np.zeros(prob.n_z) if z0 is None else np.asarray(z0, float).copy()
     steps = 0
     for k, (a, b, its) in enumerate(stages):
         m = data_mask(prob, b, a)
-        if k == 0:
+        if k == 0 and z0 is None:
             B = level_basis(prob)
             if B.shape[1] < prob.n_z:
                 c = lm(prob, z, sharp, B, coarse_max_iter, 1e-4, None, None, m)
@@ -146,6 +148,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
                gain_tol=WINDOW_GAIN)
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
+        if points is not None:
+            points.append(z)
         if log:
             log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
                 f"{c.cost:.6g} in "

@@ -1,0 +1,108 @@
+"""A run whose window ladder ends off the noise floor is fitted again over the ladder in
+halves, from the first window's point (tuner/identify/fit.py ``_shooting_first``); the
+better of the two goes on. SYNTHETIC campaign run camp11 (seed 2026) ends at 378.18, at the
+floor, where the ladder 1.0, 2.5 s crawled to 942 and the collocation took 69 s."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+
+from tuner.identify import fit, shooting
+
+
+def test_the_ladder_in_halves():
+    stages = [(0.2, 1.0, 15), (0.2, 2.5, 15)]
+    assert fit._finer_windows(stages) == [(0.2, 1.0, 15), (0.2, 1.75, 15), (0.2, 2.5, 15)]
+    three = [(0.2, 1.0, 9), (0.2, 2.0, 9), (0.2, 3.0, 9)]
+    assert [b for _, b, _ in fit._finer_windows(three)] == [1.0, 1.5, 2.0, 2.5, 3.0]
+    assert fit._finer_windows(stages[:1]) == stages[:1]  # one window: nothing to halve
+    assert fit._finer_windows([]) == []
+
+
+def test_a_ladder_goes_on_from_a_window_point(joint):
+    """``points`` holds each window stage's end; started there (``z0``), the rest of the
+    ladder takes the same path to the bit. Control: from the prior it does not."""
+    prob, sharp, _ = joint
+    stages = [(0.2, 0.5, 3), (0.2, 0.8, 3)]
+    pts: list[np.ndarray] = []
+    whole = shooting.windowed(prob, sharp, stages, coarse_max_iter=2, max_iter=3, points=pts)
+    assert len(pts) == 2 and not np.array_equal(pts[0], pts[1])
+    rest = shooting.windowed(prob, sharp, stages[1:], max_iter=3, z0=pts[0])
+    np.testing.assert_array_equal(rest.z, whole.z)
+    assert rest.cost == whole.cost
+    cold = shooting.windowed(prob, sharp, stages[1:], coarse_max_iter=2, max_iter=3)
+    assert not np.array_equal(cold.z, whole.z)
+
+
+@dataclass
+class _Shot:
+    cost: float
+    z: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    converged: bool = True
+    label: str = ""
+
+
+def _first(monkeypatch, script: list[tuple[float, str | None]]):
+    """``_shooting_first`` on a stand-in problem whose windowed fits end at the costs of
+    ``script`` with its verdicts (why off the floor: "" at it, None unconverged); returns
+    (its result, the ladders and starts the windowed fits got)."""
+    calls = []
+    prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
+                           n_z=2, n_data=10)
+    monkeypatch.setattr(fit, "_build", lambda *a, **k: prob)
+
+    def windowed(prob, target, stages, *, z0=None, points=None, **_):
+        k = len(calls)
+        calls.append(([b for _, b, _ in stages], None if z0 is None else z0.copy()))
+        if points is not None:
+            points += [np.full(2, 10.0 * k + j) for j in range(len(stages))]
+        return _Shot(script[k][0])
+
+    monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
+    verdicts = iter(script)
+
+    def settle(prob, sh, target, log, more=""):
+        cost, why = next(verdicts)
+        sh.label = f"shooting{more}"
+        return sh, (None if why is None else (np.ones(3),)), why
+
+    monkeypatch.setattr(fit, "_settle", settle)
+    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R: (1.0, "rpm"))
+    monkeypatch.setattr(fit, "_from_shooting",
+                        lambda prob, sh, *a: SimpleNamespace(cost=sh.cost, method=""))
+    kw = dict(groups=["aero"], win=lambda r: (0.05, 4.5), sigma=None, channels=None,
+              intervals_per_s=50, degree=3, hessian="gn", max_rate_hz=None, max_iter=150,
+              prior_scale=1.0, with_covariance=False, smooth_sd=0.02, log=None)
+    res = fit._shooting_first([SimpleNamespace(name="r")], [None], **kw)
+    return res, calls
+
+
+def test_off_the_floor_the_ladder_is_halved_from_the_first_window(monkeypatch):
+    (res, runner_up), calls = _first(monkeypatch, [(940.0, "accel at 3x"), (378.0, "")])
+    assert calls[0] == ([1.0, 2.5], None)
+    ladder, z0 = calls[1]
+    assert ladder == [1.75, 2.5]  # the first window is not fitted again ...
+    np.testing.assert_array_equal(z0, [0.0, 0.0])  # ... its end point is the start
+    assert runner_up is None and res.cost == 378.0 and "finer windows" in res.method
+
+
+def test_unconverged_the_ladder_is_halved_too(monkeypatch):
+    (res, _), calls = _first(monkeypatch, [(940.0, None), (378.0, "")])
+    assert len(calls) == 2 and res.cost == 378.0
+
+
+def test_at_the_floor_no_second_ladder(monkeypatch):
+    """Control: a fit at the floor is kept as it is."""
+    (res, _), calls = _first(monkeypatch, [(380.0, "")])
+    assert len(calls) == 1 and res.cost == 380.0 and "finer" not in res.method
+
+
+def test_a_worse_second_ladder_is_not_kept(monkeypatch):
+    """Both off the floor, the better one is the collocation's runner-up."""
+    (res, runner_up), calls = _first(monkeypatch, [(500.0, "accel at 2x"),
+                                                   (900.0, "accel at 4x")])
+    assert len(calls) == 2 and res is None
+    assert runner_up.sh.cost == 500.0 and runner_up.why == "accel at 2x"
