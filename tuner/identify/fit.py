@@ -407,8 +407,11 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     """Single shooting over the growing windows of the collocation (the launch left out
     until the whole run), kept only when it ends at the noise floor the log itself shows
     (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
-    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). Else the collocation fits: (None,
-    the converged shooting fit for ``_better_of``, or None when it did not converge)."""
+    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). When it ends elsewhere and a window
+    after the first ran out of Jacobians before it arrived, the ladder is tried again in
+    halves from the first window's point (``_finer_windows``), and the better of the two
+    goes on. Else the collocation fits: (None, the converged shooting fit for
+    ``_better_of``, or None when neither converged)."""
     t0 = time.perf_counter()
     prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
                   max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
@@ -421,20 +424,21 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     stages = [(LAUNCH_LAST_S, w, SHOOT_STAGE_MAX_ITER) for w in STAGE_WINDOWS_S
               if w < t_end - 0.3]
     t1 = time.perf_counter()
-    points: list[np.ndarray] = []
+    points: list[tuple[np.ndarray, bool]] = []
     its = min(max_iter, SHOOTING_MAX_ITER)
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                max_iter=its, points=points, log=log)
     sh, r, why = _settle(prob, sh, target, log)
     finer = _finer_windows(stages)
-    if why != "" and points and len(finer) > len(stages):
-        # a step of the window ladder too long for this run: the ladder in halves, from the
-        # first window's point (the same first window)
+    if why != "" and len(finer) > len(stages) and not all(ok for _, ok in points[1:]):
+        # a step of the window ladder too long for this run (a window after the first ran
+        # out of Jacobians before it arrived): the ladder in halves, from the first window's
+        # point (the same first window)
         if log:
             log(f"  shooting ends {f'off the noise floor ({why})' if why else 'unconverged'}"
                 f": again over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
-        sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its, z0=points[0],
-                                    log=log)
+        sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
+                                    z0=points[0][0], log=log)
         sh2, r2, why2 = _settle(prob, sh2, target, log, " (finer windows)")
         if r2 is not None and (r is None or sh2.cost < sh.cost):
             sh, r, why = sh2, r2, why2

@@ -125,14 +125,15 @@ def data_mask(prob: Problem, t_end_s: float | None, t_start_s: float | None = No
 def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, float | None,
                                                                    int]],
              *, coarse_max_iter: int = 5, max_iter: int = 60, z0: np.ndarray | None = None,
-             points: list[np.ndarray] | None = None,
+             points: list[tuple[np.ndarray, bool]] | None = None,
              log: Callable[[str], None] | None = None) -> Polish:
     """Levenberg-Marquardt over growing data windows, from the prior (or from ``z0``):
     ``stages`` of (t_start, t_end, Jacobians) each start from the last one's point (the
     first, from the prior, with the tables as levels for ``coarse_max_iter`` steps), then
     all the data for ``max_iter`` Jacobians. The result is the last stage's; ``points``, if
-    given, receives the point each window stage ends at. Each window is simulated to its
-    end only (``polish.horizon``): the same cost in a fraction of the time."""
+    given, receives each window stage's end: (its point, whether it arrived before its
+    Jacobians ran out). Each window is simulated to its end only (``polish.horizon``): the
+    same cost in a fraction of the time."""
     t0 = time.perf_counter()
     z = np.zeros(prob.n_z) if z0 is None else np.asarray(z0, float).copy()
     steps = 0
@@ -149,7 +150,7 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
         if np.isfinite(c.cost):
             z, steps = c.z, steps + c.iterations
         if points is not None:
-            points.append(z)
+            points.append((z, bool(c.converged)))
         if log:
             log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
                 f"{c.cost:.6g} in "

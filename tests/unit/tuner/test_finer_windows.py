@@ -1,7 +1,8 @@
-"""A run whose window ladder ends off the noise floor is fitted again over the ladder in
-halves, from the first window's point (tuner/identify/fit.py ``_shooting_first``); the
-better of the two goes on. SYNTHETIC campaign run camp11 (seed 2026) ends at 378.18, at the
-floor, where the ladder 1.0, 2.5 s crawled to 942 and the collocation took 69 s."""
+"""A run whose window ladder ends off the noise floor (or unconverged) after a window that
+ran out of Jacobians before it arrived is fitted again over the ladder in halves, from the
+first window's point (tuner/identify/fit.py ``_shooting_first``); the better of the two goes
+on. SYNTHETIC campaign run camp11 (seed 2026) ends at 378.18, at the floor, in 26 s, where
+the ladder 1.0, 2.5 s crawled to 942 and the collocation took 69 s."""
 
 from __future__ import annotations
 
@@ -23,14 +24,16 @@ def test_the_ladder_in_halves():
 
 
 def test_a_ladder_goes_on_from_a_window_point(joint):
-    """``points`` holds each window stage's end; started there (``z0``), the rest of the
-    ladder takes the same path to the bit. Control: from the prior it does not."""
+    """``points`` holds each window stage's end and whether it arrived; started there
+    (``z0``), the rest of the ladder takes the same path to the bit. Control: from the prior
+    it does not."""
     prob, sharp, _ = joint
-    stages = [(0.2, 0.5, 3), (0.2, 0.8, 3)]
-    pts: list[np.ndarray] = []
+    stages = [(0.2, 0.5, 3), (0.2, 0.8, 1)]
+    pts: list[tuple[np.ndarray, bool]] = []
     whole = shooting.windowed(prob, sharp, stages, coarse_max_iter=2, max_iter=3, points=pts)
-    assert len(pts) == 2 and not np.array_equal(pts[0], pts[1])
-    rest = shooting.windowed(prob, sharp, stages[1:], max_iter=3, z0=pts[0])
+    assert len(pts) == 2 and not np.array_equal(pts[0][0], pts[1][0])
+    assert pts[1][1] is False  # one Jacobian: not arrived
+    rest = shooting.windowed(prob, sharp, stages[1:], max_iter=3, z0=pts[0][0])
     np.testing.assert_array_equal(rest.z, whole.z)
     assert rest.cost == whole.cost
     cold = shooting.windowed(prob, sharp, stages[1:], coarse_max_iter=2, max_iter=3)
@@ -45,10 +48,11 @@ class _Shot:
     label: str = ""
 
 
-def _first(monkeypatch, script: list[tuple[float, str | None]]):
+def _first(monkeypatch, script: list[tuple[float, str | None]], arrived: bool = False):
     """``_shooting_first`` on a stand-in problem whose windowed fits end at the costs of
-    ``script`` with its verdicts (why off the floor: "" at it, None unconverged); returns
-    (its result, the ladders and starts the windowed fits got)."""
+    ``script`` with its verdicts (why off the floor: "" at it, None unconverged), every
+    window arrived or not; returns (its result, the ladders and starts the windowed fits
+    got)."""
     calls = []
     prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
                            n_z=2, n_data=10)
@@ -58,7 +62,7 @@ def _first(monkeypatch, script: list[tuple[float, str | None]]):
         k = len(calls)
         calls.append(([b for _, b, _ in stages], None if z0 is None else z0.copy()))
         if points is not None:
-            points += [np.full(2, 10.0 * k + j) for j in range(len(stages))]
+            points += [(np.full(2, 10.0 * k + j), arrived) for j in range(len(stages))]
         return _Shot(script[k][0])
 
     monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
@@ -77,6 +81,7 @@ def _first(monkeypatch, script: list[tuple[float, str | None]]):
               intervals_per_s=50, degree=3, hessian="gn", max_rate_hz=None, max_iter=150,
               prior_scale=1.0, with_covariance=False, smooth_sd=0.02, log=None)
     res = fit._shooting_first([SimpleNamespace(name="r")], [None], **kw)
+    assert len(calls) <= len(script)
     return res, calls
 
 
@@ -98,6 +103,14 @@ def test_at_the_floor_no_second_ladder(monkeypatch):
     """Control: a fit at the floor is kept as it is."""
     (res, _), calls = _first(monkeypatch, [(380.0, "")])
     assert len(calls) == 1 and res.cost == 380.0 and "finer" not in res.method
+
+
+def test_no_second_ladder_when_every_window_arrived(monkeypatch):
+    """Control: off the floor after windows that all arrived, the ladder is not what failed
+    (seed 77's camp01: a launch the model misses) and the collocation fits."""
+    (res, runner_up), calls = _first(monkeypatch, [(1713.0, "the launch missed")],
+                                     arrived=True)
+    assert len(calls) == 1 and res is None and runner_up.sh.cost == 1713.0
 
 
 def test_a_worse_second_ladder_is_not_kept(monkeypatch):
