@@ -172,19 +172,24 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
     # widths; SYNTHETIC campaign run camp11 shot from a x8 stage's point, simulated cost
     # 25622 against the Gauss-Newton point's 967, and ended at 1637 instead of 377.5); only
     # points in the timer order (a failed stage can end outside it, and LM cannot leave it)
+    named = (zip([f"the end of its {st.hessian} stage at sharpness x{st.sharpness_factor:g}"
+                  for st in sol.stages], sol.points, strict=True)
+             if len(sol.points) == len(sol.stages)
+             else ((f"the end of its stage {k + 1}", z) for k, z in enumerate(sol.points)))
     ends = []
-    for z in [*sol.points, sol.w[: prob.n_z]]:
+    for where, z in [*named, ("its last point", sol.w[: prob.n_z])]:
         if np.all(np.isfinite(z)) and np.any(z != 0.0):
             z = np.clip(z, lo, hi)
             if polish_mod.timers_ok(prob, z) and not any(np.array_equal(z, e[1])
                                                          for e in ends):
                 r = polish_mod.simulate(prob, z, sharp)
-                ends.append((0.5 * float(r[0] @ r[0]) if r is not None else np.inf, z, r))
+                ends.append((0.5 * float(r[0] @ r[0]) if r is not None else np.inf, z, r,
+                             f"the collocation's point ({where})"))
     ends = [e for e in ends if np.isfinite(e[0])]
     starts = [min(ends, key=lambda e: e[0])[1:]] if ends else []
-    starts.append((np.zeros(prob.n_z), None))
+    starts.append((np.zeros(prob.n_z), None, "the prior"))
     best = None
-    for z, r in starts:
+    for z, r, where in starts:
         if best is not None and best.converged:
             break
         r = polish_mod.simulate(prob, z, sharp) if r is None else r
@@ -192,8 +197,7 @@ def _shooting_fallback(prob: problem.Problem, sol: solve.Solution, max_iter: int
         if not np.isfinite(c0):
             continue
         if log:
-            log(f"  collocation failed: single shooting from the "
-                f"{'prior' if not np.any(z) else 'collocation point'} (cost {c0:.6g})")
+            log(f"  collocation failed: single shooting from {where} (cost {c0:.6g})")
         sh = shooting_mod.shoot(prob, z, sharp, max_iter=min(max_iter, SHOOTING_MAX_ITER))
         if log:
             log(sh.line())

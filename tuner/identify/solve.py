@@ -75,7 +75,8 @@ class Solution:
     build_s: float = 0.0
     polish: Polish | None = None  # set when the simulation polish lowered the cost
     fallback: Polish | None = None  # single shooting, run when the collocation failed
-    points: list[np.ndarray] = field(default_factory=list)  # z at each stage's end
+    points: list[np.ndarray] = field(default_factory=list)  # z at each stage's end, one a
+    #                                                           stage, in ``stages``' order
 
     @property
     def collocation_success(self) -> bool:
@@ -544,6 +545,7 @@ def solve(prob: Problem, *, hessian: str = "gn-exact", homotopy: tuple[float, ..
             kept = dataclasses.replace(gn[0], iterations=0, wall_s=0.0,
                                        hessian="gauss-newton (kept)")
             sol.stages.append(kept)
+            sol.points.append(gn[1][: prob.n_z].copy())  # (``points`` pairs with ``stages``)
             return kept, gn[1], gn[2]
         return stg, w, lam
 

@@ -119,3 +119,24 @@ def test_a_worse_second_ladder_is_not_kept(monkeypatch):
                                                    (900.0, "accel at 4x")])
     assert len(calls) == 2 and res is None
     assert runner_up.sh.cost == 500.0 and runner_up.why == "accel at 2x"
+
+
+def test_window_stages_arrive_at_the_window_gain_and_the_whole_run_at_convergence(
+        joint, monkeypatch):
+    """A window's stage is a warm start (``WINDOW_GAIN``, one sd of that window); the whole
+    run's stage converges at ``polish.CONVERGED_GAIN``, the peer's rule."""
+    prob, sharp, _ = joint
+    seen = []
+    real = shooting.lm
+
+    def lm(prob, z0, sharp, B, max_iter, rel_tol, wall_s, log, mask=None, **kw):
+        seen.append((mask is not None, B.shape[1] == prob.n_z,
+                     kw.get("gain_tol", shooting.CONVERGED_GAIN)))
+        return real(prob, z0, sharp, B, 1, rel_tol, wall_s, log, mask, **kw)
+
+    monkeypatch.setattr(shooting, "lm", lm)
+    shooting.windowed(prob, sharp, [(0.2, 0.5, 3), (0.2, 0.8, 3)], coarse_max_iter=1)
+    full = [(windowed, g) for windowed, every, g in seen if every]
+    assert full == [(True, shooting.WINDOW_GAIN), (True, shooting.WINDOW_GAIN),
+                    (False, shooting.CONVERGED_GAIN)]
+    assert shooting.WINDOW_GAIN > shooting.CONVERGED_GAIN

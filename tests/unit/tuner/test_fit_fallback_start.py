@@ -34,7 +34,7 @@ class _Shot:
 
 
 def _fallback_start(monkeypatch, points: list[np.ndarray], last: np.ndarray,
-                    order=lambda z: True) -> np.ndarray:
+                    order=lambda z: True, stages=(), lines=None) -> np.ndarray:
     # the simulated cost of a start: its distance from (1, 1), squared; ``order``: the timer
     # order holds at z
     monkeypatch.setattr(fit.polish_mod, "simulate",
@@ -47,8 +47,9 @@ def _fallback_start(monkeypatch, points: list[np.ndarray], last: np.ndarray,
         return _Shot(z)
 
     monkeypatch.setattr(fit.shooting_mod, "shoot", shoot)
-    sol = solve.Solution(np.concatenate([last, np.zeros(5)]), np.zeros(0), points=points)
-    fit._shooting_fallback(_Prob(), sol, 40, None)
+    sol = solve.Solution(np.concatenate([last, np.zeros(5)]), np.zeros(0), points=points,
+                         stages=list(stages))
+    fit._shooting_fallback(_Prob(), sol, 40, None if lines is None else lines.append)
     return started[0]
 
 
@@ -74,3 +75,17 @@ def test_the_fallback_skips_a_stage_end_outside_the_timer_order(monkeypatch):
     # control: with the order kept it is the best point, and the start
     z = _fallback_start(monkeypatch, [gn, out_of_order], last=out_of_order)
     np.testing.assert_array_equal(z, out_of_order)
+
+
+def test_the_fallback_says_which_stage_it_starts_from(monkeypatch):
+    gn, climbed = np.array([1.2, 0.9]), np.array([4.0, -3.0])
+    stages = [solve.Stage(1.0, "Maximum_Iterations_Exceeded", 8, 900.0, 1.0, "gauss-newton"),
+              solve.Stage(1.0, "Stopped_Climbing", 6, 3000.0, 9.0, "exact")]
+    lines: list[str] = []
+    _fallback_start(monkeypatch, [gn, climbed], last=climbed, stages=stages, lines=lines)
+    assert "from the collocation's point (the end of its gauss-newton stage at sharpness " \
+           "x1)" in lines[0]
+    # control: the other stage's point the better, it names that stage
+    lines.clear()
+    _fallback_start(monkeypatch, [climbed, gn], last=climbed, stages=stages, lines=lines)
+    assert "(the end of its exact stage at sharpness x1)" in lines[0]

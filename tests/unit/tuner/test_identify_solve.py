@@ -197,7 +197,10 @@ def test_solve_hands_the_climb_stop_to_its_exact_stages_against_the_simulated_st
     assert made == [("gauss-newton", False), ("exact", True)]
     assert [st.status for st in sol.stages][:2] == ["Maximum_Iterations_Exceeded",
                                                     "Stopped_Climbing"]
-    assert len(sol.points) == 2 and np.all(sol.w == 1.0)
+    assert np.all(sol.w == 1.0)
+    # one point a stage: the kept stage's is the Gauss-Newton point it holds
+    assert len(sol.points) == len(sol.stages) == 3
+    np.testing.assert_array_equal(sol.points[2], sol.points[0])
     # control: against a start that simulates at 1200 (a yardstick of 1800) it is no climb
     sol, _ = solved(1200.0)
     assert "Stopped_Climbing" not in [st.status for st in sol.stages]
