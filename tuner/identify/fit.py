@@ -247,8 +247,9 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     the collocation's point and the prior (``shooting.py``); the result says which won.
     A joint fit of several runs starts with shooting over all of them, in ``workers``
     processes (default one per core, ``run_pool.py``), and falls back to the collocation.
-    One run (``first="shooting"``): single shooting over the growing windows first, kept
-    when it ends at the log's own noise floor (``_shooting_first``); ``first="collocation"``
+    One run (``first="shooting"``): single shooting over the growing windows first (their
+    ladder halved once when a window ran out of Jacobians), kept when it ends at the log's
+    own noise floor (``_shooting_first``); ``first="collocation"``
     goes straight to the collocation."""
     if first not in ("shooting", "collocation"):
         raise UserError(f"first: {first!r} is not 'shooting' or 'collocation'")
@@ -433,7 +434,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                max_iter=its, points=points, log=log)
     sh, r, why = _settle(prob, sh, target, log)
-    finer = _finer_windows(stages)
+    finer, halved = _finer_windows(stages), False
     if why != "" and len(finer) > len(stages) and not all(ok for _, ok in points[1:]):
         # a step of the window ladder too long for this run (a window after the first ran
         # out of Jacobians before it arrived): the ladder in halves, from the first window's
@@ -445,7 +446,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
                                     z0=points[0][0], log=log)
         sh2, r2, why2 = _settle(prob, sh2, target, log, " (finer windows)")
         if r2 is not None and (r is None or sh2.cost < sh.cost):
-            sh, r, why = sh2, r2, why2
+            sh, r, why, halved = sh2, r2, why2, True
     if r is None:
         if log:
             log("  shooting did not converge: the collocation fits")
@@ -457,7 +458,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
         return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1)
     worst = noise_mod.misfit_over_noise(prob, r[0])[0]
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
-    more = " (finer windows)" if "finer" in sh.label else ""
+    more = " (finer windows)" if halved else ""
     res.method = (f"single shooting over growing windows{more} (every channel within "
                   f"{worst:.2f}x the noise the log shows)")
     res.launch_fitted = launch_in
