@@ -110,6 +110,11 @@ SHOOT_ACCEPT_NOISE = 1.5
 
 WINDOW_STAGE_MAX_ITER = 15  # IPOPT iterations of a growing-window stage (a warm start only)
 STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends to the full one
+# A shooting ladder that ends off the floor after a window that ran out of Jacobians is fitted
+# again in halves (1.0, 1.75, 2.5 s) from the first window's point: on the SYNTHETIC
+# campaign's camp11 (seed 2026) 378.18 at the floor in 26 s where the collocation took 69 s,
+# on seed 31's camp03 518 in 27 s against the collocation's 2335 in 106 s [ours, measured
+# 2026-12-18; the halving is the rule, not a tuned value]
 
 
 def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
@@ -247,9 +252,10 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     the collocation's point and the prior (``shooting.py``); the result says which won.
     A joint fit of several runs starts with shooting over all of them, in ``workers``
     processes (default one per core, ``run_pool.py``), and falls back to the collocation.
-    One run (``first="shooting"``): single shooting over the growing windows first (their
-    ladder halved once when a window ran out of Jacobians), kept when it ends at the log's
-    own noise floor (``_shooting_first``); ``first="collocation"``
+    One run (``first="shooting"``): single shooting over the growing windows first (ending
+    off the floor or unconverged after a window past the first that ran out of Jacobians,
+    again over the ladder in halves), kept when it ends at the log's own noise floor
+    (``_shooting_first``); ``first="collocation"``
     goes straight to the collocation."""
     if first not in ("shooting", "collocation"):
         raise UserError(f"first: {first!r} is not 'shooting' or 'collocation'")
@@ -315,6 +321,7 @@ class _RunnerUp(NamedTuple):
     launch_in: bool | None  # the launch in its window
     t_build: float  # perf_counter at its problem's build and at its shooting's start
     t_shoot: float
+    halved: bool = False  # the fit of the window ladder in halves (``_finer_windows``)
 
 
 def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hessian: str,
@@ -340,7 +347,8 @@ def _better_of(res: FitResult, runner_up: _RunnerUp, with_covariance: bool, hess
     u = runner_up
     best = _from_shooting(u.prob, sh, u.target, with_covariance, hessian, u.t_build,
                           u.t_shoot, u.R)
-    best.method = "single shooting over growing windows (the collocation ended worse)"
+    more = " (finer windows)" if u.halved else ""
+    best.method = f"single shooting over growing windows{more} (the collocation ended worse)"
     best.warnings.insert(0, f"the fit ends off the noise floor: {u.why}; the model misses "
                             f"something this log shows (see the misfit per channel)")
     best.launch_fitted = u.launch_in
@@ -445,7 +453,8 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
         sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
                                     z0=points[0][0], log=log)
         sh2, r2, why2 = _settle(prob, sh2, target, log, " (finer windows)")
-        if r2 is not None and (r is None or sh2.cost < sh.cost):
+        # the better of the two: one at the floor, else the lower cost
+        if r2 is not None and (r is None or (why2 == "", -sh2.cost) > (why == "", -sh.cost)):
             sh, r, why, halved = sh2, r2, why2, True
     if r is None:
         if log:
@@ -455,7 +464,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     if why:
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
-        return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1)
+        return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1, halved)
     worst = noise_mod.misfit_over_noise(prob, r[0])[0]
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     more = " (finer windows)" if halved else ""
@@ -465,11 +474,13 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     return res, None
 
 
-def _finer_windows(stages: list[tuple]) -> list[tuple]:
-    """The window ladder with a window halfway between each two of its windows' ends."""
+def _finer_windows(stages: list[tuple[float | None, float, int]]
+                   ) -> list[tuple[float | None, float, int]]:
+    """The window ladder (t_start, t_end, Jacobians) with a window halfway between each two
+    of its windows' ends (the start and budget of the earlier)."""
     out = list(stages[:1])
-    for (a, b0, n), (_, b1, _) in zip(stages, stages[1:], strict=False):
-        out += [(a, 0.5 * (b0 + b1), n), (a, b1, n)]
+    for (a, b0, n), later in zip(stages, stages[1:], strict=False):
+        out += [(a, 0.5 * (b0 + later[1]), n), later]
     return out
 
 

@@ -132,7 +132,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
     first, from the prior, with the tables as levels for ``coarse_max_iter`` steps), then
     all the data for ``max_iter`` Jacobians. The result is the last stage's; ``points``, if
     given, receives each window stage's end: (its point, whether it arrived before its
-    Jacobians ran out). Each window is simulated to its end only (``polish.horizon``): the
+    Jacobians ran out); ``iterations`` counts this call's steps (from ``z0``: not those
+    that led there). Each window is simulated to its end only (``polish.horizon``): the
     same cost in a fraction of the time."""
     t0 = time.perf_counter()
     z = np.zeros(prob.n_z) if z0 is None else np.asarray(z0, float).copy()

@@ -75,8 +75,8 @@ class Solution:
     build_s: float = 0.0
     polish: Polish | None = None  # set when the simulation polish lowered the cost
     fallback: Polish | None = None  # single shooting, run when the collocation failed
-    points: list[np.ndarray] = field(default_factory=list)  # z at each stage's end, one a
-    #                                                           stage, in ``stages``' order
+    # z at each stage's end, one a stage, in the order of ``stages``
+    points: list[np.ndarray] = field(default_factory=list)
 
     @property
     def collocation_success(self) -> bool:

@@ -19,6 +19,9 @@ def test_the_ladder_in_halves():
     assert fit._finer_windows(stages) == [(0.2, 1.0, 15), (0.2, 1.75, 15), (0.2, 2.5, 15)]
     three = [(0.2, 1.0, 9), (0.2, 2.0, 9), (0.2, 3.0, 9)]
     assert [b for _, b, _ in fit._finer_windows(three)] == [1.0, 1.5, 2.0, 2.5, 3.0]
+    # a later window keeps its own start and budget; the halfway one takes the earlier's
+    assert fit._finer_windows([(0.2, 1.0, 15), (0.0, 2.0, 9)]) == [
+        (0.2, 1.0, 15), (0.2, 1.5, 15), (0.0, 2.0, 9)]
     assert fit._finer_windows(stages[:1]) == stages[:1]  # one window: nothing to halve
     assert fit._finer_windows([]) == []
 
@@ -48,11 +51,12 @@ class _Shot:
     label: str = ""
 
 
-def _first(monkeypatch, script: list[tuple[float, str | None]], arrived: bool = False):
+def _first(monkeypatch, script: list[tuple[float, str | None]],
+           arrived: tuple[bool, ...] = (False, False)):
     """``_shooting_first`` on a stand-in problem whose windowed fits end at the costs of
-    ``script`` with its verdicts (why off the floor: "" at it, None unconverged), every
-    window arrived or not; returns (its result, the ladders and starts the windowed fits
-    got)."""
+    ``script`` with its verdicts (why off the floor: "" at it, None unconverged), the first
+    ladder's windows arrived or not as ``arrived`` says (window j of call k ends at
+    10 k + j + 1); returns (its result, the ladders and starts the windowed fits got)."""
     calls = []
     prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
                            n_z=2, n_data=10)
@@ -62,7 +66,8 @@ def _first(monkeypatch, script: list[tuple[float, str | None]], arrived: bool = 
         k = len(calls)
         calls.append(([b for _, b, _ in stages], None if z0 is None else z0.copy()))
         if points is not None:
-            points += [(np.full(2, 10.0 * k + j), arrived) for j in range(len(stages))]
+            points += [(np.full(2, 10.0 * k + j + 1.0), arrived[j])
+                       for j in range(len(stages))]
         return _Shot(script[k][0])
 
     monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
@@ -81,7 +86,6 @@ def _first(monkeypatch, script: list[tuple[float, str | None]], arrived: bool = 
               intervals_per_s=50, degree=3, hessian="gn", max_rate_hz=None, max_iter=150,
               prior_scale=1.0, with_covariance=False, smooth_sd=0.02, log=None)
     res = fit._shooting_first([SimpleNamespace(name="r")], [None], **kw)
-    assert len(calls) <= len(script)
     return res, calls
 
 
@@ -90,7 +94,8 @@ def test_off_the_floor_the_ladder_is_halved_from_the_first_window(monkeypatch):
     assert calls[0] == ([1.0, 2.5], None)
     ladder, z0 = calls[1]
     assert ladder == [1.75, 2.5]  # the first window is not fitted again ...
-    np.testing.assert_array_equal(z0, [0.0, 0.0])  # ... its end point is the start
+    np.testing.assert_array_equal(z0, [1.0, 1.0])  # ... its end point is the start (not
+    #                                                the prior, nor the first fit's end)
     assert runner_up is None and res.cost == 378.0 and "finer windows" in res.method
 
 
@@ -109,8 +114,14 @@ def test_no_second_ladder_when_every_window_arrived(monkeypatch):
     """Control: off the floor after windows that all arrived, the ladder is not what failed
     (seed 77's camp01: a launch the model misses) and the collocation fits."""
     (res, runner_up), calls = _first(monkeypatch, [(1713.0, "the launch missed")],
-                                     arrived=True)
+                                     arrived=(True, True))
     assert len(calls) == 1 and res is None and runner_up.sh.cost == 1713.0
+    # the first window's own arrival does not count: it is where the second ladder starts
+    _, calls = _first(monkeypatch, [(1713.0, "the launch missed")], arrived=(False, True))
+    assert len(calls) == 1
+    _, calls = _first(monkeypatch, [(940.0, "accel at 3x"), (378.0, "")],
+                      arrived=(True, False))
+    assert len(calls) == 2
 
 
 def test_a_worse_second_ladder_is_not_kept(monkeypatch):
@@ -119,6 +130,15 @@ def test_a_worse_second_ladder_is_not_kept(monkeypatch):
                                                    (900.0, "accel at 4x")])
     assert len(calls) == 2 and res is None
     assert runner_up.sh.cost == 500.0 and runner_up.why == "accel at 2x"
+    assert not runner_up.halved
+    # a better second fit off the floor is the runner-up, and says it is the halved one
+    (res, runner_up), _ = _first(monkeypatch, [(900.0, "accel at 4x"), (500.0, "accel at 2x")])
+    assert res is None and runner_up.sh.cost == 500.0 and runner_up.halved
+
+
+def test_a_second_fit_at_the_floor_beats_a_cheaper_one_off_it(monkeypatch):
+    (res, runner_up), _ = _first(monkeypatch, [(377.0, "accel at 1.6x"), (378.0, "")])
+    assert runner_up is None and res.cost == 378.0
 
 
 def test_window_stages_arrive_at_the_window_gain_and_the_whole_run_at_convergence(
@@ -140,3 +160,17 @@ def test_window_stages_arrive_at_the_window_gain_and_the_whole_run_at_convergenc
     assert full == [(True, shooting.WINDOW_GAIN), (True, shooting.WINDOW_GAIN),
                     (False, shooting.CONVERGED_GAIN)]
     assert shooting.WINDOW_GAIN > shooting.CONVERGED_GAIN
+
+
+def test_a_kept_runner_up_says_whether_it_is_the_halved_fit(monkeypatch):
+    """When the collocation ends worse, the shooting fit kept says which ladder it is."""
+    monkeypatch.setattr(fit.polish_mod, "simulate", lambda prob, z, sharp: (np.ones(1),))
+    monkeypatch.setattr(fit, "_from_shooting", lambda *a: SimpleNamespace(
+        method="", warnings=[], launch_fitted=None))
+    worse = SimpleNamespace(success=True, problem=object(), cost=900.0)
+    for halved in (True, False):  # (False: the control)
+        u = fit._RunnerUp(object(), _Shot(1.0), None, None, "accel at 2x", True, 0.0, 0.0,
+                          halved)
+        best = fit._better_of(worse, u, False, "gn", 0.0, None)
+        assert best.method.startswith("single shooting over growing windows")
+        assert ("(finer windows)" in best.method) is halved
