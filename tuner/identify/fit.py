@@ -441,35 +441,50 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     its = min(max_iter, SHOOTING_MAX_ITER)
     sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
                                max_iter=its, points=points, log=log)
-    sh, r, why = _settle(prob, sh, target, log)
-    finer, halved = _finer_windows(stages), False
-    if why != "" and len(finer) > len(stages) and not all(ok for _, ok in points[1:]):
-        # a step of the window ladder too long for this run (a window after the first ran
-        # out of Jacobians before it arrived): the ladder in halves, from the first window's
-        # point (the same first window)
+    sh, r, why, launch_ok = _settle(prob, sh, target, log)
+    finer, halved, agree = _finer_windows(stages), False, False
+    ran_out = not all(ok for _, ok in points[1:])  # a window after the first did not arrive
+    if why != "" and len(finer) > len(stages) and (ran_out or (r is not None and launch_ok)):
+        # the ladder in halves, from the first window's point (the same first window): a
+        # step of the ladder too long for this run (a window ran out of Jacobians before it
+        # arrived), or a second opinion on a fit off the floor that follows the launch (a
+        # launch the model misses is for the collocation, which can leave it out)
         if log:
             log(f"  shooting ends {f'off the noise floor ({why})' if why else 'unconverged'}"
                 f": again over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
         sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
                                     z0=points[0][0], log=log)
-        sh2, r2, why2 = _settle(prob, sh2, target, log, " (finer windows)")
+        sh2, r2, why2, launch2 = _settle(prob, sh2, target, log, " (finer windows)",
+                                         tried=sh.cost if r is not None else None)
+        agree = (r is not None and r2 is not None
+                 and abs(sh2.cost - sh.cost) <= polish_mod.BETTER_COST)
         # the better of the two: one at the floor, else the lower cost
         if r2 is not None and (r is None or (why2 == "", -sh2.cost) > (why == "", -sh.cost)):
-            sh, r, why, halved = sh2, r2, why2, True
+            sh, r, why, launch_ok, halved = sh2, r2, why2, launch2, True
     if r is None:
         if log:
             log("  shooting did not converge: the collocation fits")
         return None, None
     launch_in = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
-    if why:
+    if why and not (agree and launch_ok):
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
         return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1, halved)
     worst = noise_mod.misfit_over_noise(prob, r[0])[0]
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     more = " (finer windows)" if halved else ""
-    res.method = (f"single shooting over growing windows{more} (every channel within "
-                  f"{worst:.2f}x the noise the log shows)")
+    if why:  # two ladders, one in halves, end at the same cost: the model, not a basin
+        res.method = (f"single shooting over growing windows{more} (two window ladders end "
+                      f"at the same cost, off the noise floor: {why})")
+        res.warnings.insert(0, f"the fit ends off the noise floor: {why}; two window "
+                               f"ladders end there, so the model misses something this "
+                               f"log shows (see the misfit per channel)")
+        if log:
+            log(f"  two window ladders end at the same cost off the noise floor ({why}): "
+                f"that fit is kept")
+    else:
+        res.method = (f"single shooting over growing windows{more} (every channel within "
+                      f"{worst:.2f}x the noise the log shows)")
     res.launch_fitted = launch_in
     return res, None
 
@@ -484,27 +499,30 @@ def _finer_windows(stages: list[tuple[float | None, float, int]]
     return out
 
 
-def _settle(prob, sh, target, log, more: str = ""
-            ) -> tuple[object, tuple | None, str | None]:
+def _settle(prob, sh, target, log, more: str = "", tried: float | None = None
+            ) -> tuple[object, tuple | None, str | None, bool]:
     """A windowed shooting fit judged: (the fit, with a timer tried across the finger
-    release it ended next to; its simulation, None unless it converged; why it is off the
-    noise floor: "" at the floor, None unless it converged)."""
+    release it ended next to, unless a fit at the same cost, ``tried``, had that tried
+    already; its simulation, None unless it converged; why it is off the noise floor: "" at
+    the floor, None unless it converged; whether it follows the launch,
+    ``LAUNCH_MISFIT_SIGMA``)."""
     sh.label = f"single shooting over growing windows{more} (sensitivity LM)"
     r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
-    if r is not None:  # a timer ended next to a finger release: the other side tried
+    same = tried is not None and abs(sh.cost - tried) <= polish_mod.BETTER_COST
+    if r is not None and not same:  # a timer next to a finger release: the other side tried
         flipped = timer_flips.across_releases(prob, sh, target, log, sim=r)
         if flipped is not sh:
             sh, r = flipped, polish_mod.simulate(prob, flipped.z, target)
     if log:
         log(sh.line())
     if r is None:
-        return sh, None, None
+        return sh, None, None, False
     worst, where = noise_mod.misfit_over_noise(prob, r[0])
     launch, lwhere = _launch_misfit(prob, r[0])
     why = (f"{where} at {worst:.2f}x the noise the log shows" if worst > SHOOT_ACCEPT_NOISE
            else f"the launch missed by {launch:.1f} sigma RMS ({lwhere})"
            if launch > LAUNCH_MISFIT_SIGMA else "")
-    return sh, r, why
+    return sh, r, why, bool(launch <= LAUNCH_MISFIT_SIGMA)
 
 
 def _build(runs, params, window_of, *, groups, sigma, channels, max_rate_hz, intervals_per_s,

@@ -1,8 +1,10 @@
-"""A run whose window ladder ends off the noise floor (or unconverged) after a window that
-ran out of Jacobians before it arrived is fitted again over the ladder in halves, from the
-first window's point (tuner/identify/fit.py ``_shooting_first``); the better of the two goes
-on. SYNTHETIC campaign run camp11 (seed 2026) ends at 378.18, at the floor, in 26 s, where
-the ladder 1.0, 2.5 s crawled to 942 and the collocation took 69 s."""
+"""A run whose window ladder ends off the noise floor (or unconverged) is fitted again over
+the ladder in halves, from the first window's point (tuner/identify/fit.py
+``_shooting_first``), when a window after the first ran out of Jacobians before it arrived
+or as a second opinion on a fit that follows the launch; the better of the two goes on, and
+two that end at the same cost off the floor are kept without the collocation. SYNTHETIC
+campaign run camp11 (seed 2026) ends at 378.18, at the floor, in 26 s, where the ladder
+1.0, 2.5 s crawled to 942 and the collocation took 69 s."""
 
 from __future__ import annotations
 
@@ -51,11 +53,10 @@ class _Shot:
     label: str = ""
 
 
-def _first(monkeypatch, script: list[tuple[float, str | None]],
-           arrived: tuple[bool, ...] = (False, False)):
-    """``_shooting_first`` on a stand-in problem whose windowed fits end at the costs of
-    ``script`` with its verdicts (why off the floor: "" at it, None unconverged), the first
-    ladder's windows arrived or not as ``arrived`` says (window j of call k ends at
+def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False, False)):
+    """``_shooting_first`` on a stand-in problem whose windowed fits end as ``script`` says:
+    (cost, why off the floor: "" at it, None unconverged[, follows the launch: True]), the
+    first ladder's windows arrived or not as ``arrived`` says (window j of call k ends at
     10 k + j + 1); returns (its result, the ladders and starts the windowed fits got)."""
     calls = []
     prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
@@ -73,15 +74,15 @@ def _first(monkeypatch, script: list[tuple[float, str | None]],
     monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
     verdicts = iter(script)
 
-    def settle(prob, sh, target, log, more=""):
-        cost, why = next(verdicts)
+    def settle(prob, sh, target, log, more="", tried=None):
+        cost, why, *launch = next(verdicts)
         sh.label = f"shooting{more}"
-        return sh, (None if why is None else (np.ones(3),)), why
+        return sh, (None if why is None else (np.ones(3),)), why, launch[0] if launch else True
 
     monkeypatch.setattr(fit, "_settle", settle)
     monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R: (1.0, "rpm"))
-    monkeypatch.setattr(fit, "_from_shooting",
-                        lambda prob, sh, *a: SimpleNamespace(cost=sh.cost, method=""))
+    monkeypatch.setattr(fit, "_from_shooting", lambda prob, sh, *a: SimpleNamespace(
+        cost=sh.cost, method="", warnings=[]))
     kw = dict(groups=["aero"], win=lambda r: (0.05, 4.5), sigma=None, channels=None,
               intervals_per_s=50, degree=3, hessian="gn", max_rate_hz=None, max_iter=150,
               prior_scale=1.0, with_covariance=False, smooth_sd=0.02, log=None)
@@ -110,18 +111,37 @@ def test_at_the_floor_no_second_ladder(monkeypatch):
     assert len(calls) == 1 and res.cost == 380.0 and "finer" not in res.method
 
 
-def test_no_second_ladder_when_every_window_arrived(monkeypatch):
-    """Control: off the floor after windows that all arrived, the ladder is not what failed
-    (seed 77's camp01: a launch the model misses) and the collocation fits."""
-    (res, runner_up), calls = _first(monkeypatch, [(1713.0, "the launch missed")],
-                                     arrived=(True, True))
+def test_a_launch_the_model_misses_goes_to_the_collocation(monkeypatch):
+    """Off the floor after windows that all arrived with the launch missed, the ladder is
+    not what failed (seed 77's camp01) and the collocation fits: it can leave the launch
+    out."""
+    missed = (1713.0, "accel at 4.45x", False)
+    (res, runner_up), calls = _first(monkeypatch, [missed], arrived=(True, True))
     assert len(calls) == 1 and res is None and runner_up.sh.cost == 1713.0
     # the first window's own arrival does not count: it is where the second ladder starts
-    _, calls = _first(monkeypatch, [(1713.0, "the launch missed")], arrived=(False, True))
+    _, calls = _first(monkeypatch, [missed], arrived=(False, True))
     assert len(calls) == 1
-    _, calls = _first(monkeypatch, [(940.0, "accel at 3x"), (378.0, "")],
-                      arrived=(True, False))
+    # control: a window after the first ran out: the ladder in halves all the same
+    _, calls = _first(monkeypatch, [missed, (400.0, "")], arrived=(True, False))
     assert len(calls) == 2
+
+
+def test_two_ladders_at_the_same_cost_off_the_floor_are_kept(monkeypatch):
+    """Windows all arrived, the launch followed, off the floor: the ladder in halves is a
+    second opinion; ending at the same cost (within ``BETTER_COST``), the fit is kept off
+    the floor and says so, without the collocation (the six bundled runs: 0.00-0.04 apart,
+    and the collocation, 19-37 s, ended at the same cost)."""
+    (res, runner_up), calls = _first(monkeypatch, [(560.11, "rpm at 1.50x"),
+                                                   (560.13, "rpm at 1.50x")],
+                                     arrived=(True, True))
+    assert len(calls) == 2 and runner_up is None and res.cost == 560.11
+    assert "off the noise floor: rpm at 1.50x" in res.method
+    assert res.warnings[0].startswith("the fit ends off the noise floor: rpm at 1.50x")
+    # control: a second opinion more than BETTER_COST apart: the collocation fits
+    (res, runner_up), calls = _first(monkeypatch, [(560.11, "rpm at 1.50x"),
+                                                   (561.0, "rpm at 1.52x")],
+                                     arrived=(True, True))
+    assert len(calls) == 2 and res is None and runner_up.sh.cost == 560.11
 
 
 def test_a_worse_second_ladder_is_not_kept(monkeypatch):
@@ -174,3 +194,17 @@ def test_a_kept_runner_up_says_whether_it_is_the_halved_fit(monkeypatch):
         best = fit._better_of(worse, u, False, "gn", 0.0, None)
         assert best.method.startswith("single shooting over growing windows")
         assert ("(finer windows)" in best.method) is halved
+
+
+def test_a_second_fit_at_the_first_ones_cost_does_not_try_its_timers_again(monkeypatch):
+    flips = []
+    monkeypatch.setattr(fit.polish_mod, "simulate", lambda prob, z, sharp: (np.ones(3),))
+    monkeypatch.setattr(fit.timer_flips, "across_releases",
+                        lambda prob, sh, target, log, sim: flips.append(sh.cost) or sh)
+    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R: (1.6, "rpm"))
+    monkeypatch.setattr(fit, "_launch_misfit", lambda prob, R: (1.0, "accel"))
+    fit._settle(None, _Shot(560.1), None, None, tried=560.2)
+    assert flips == []  # the first fit, at the same cost, had its timers tried
+    fit._settle(None, _Shot(560.1), None, None, tried=600.0)  # control: another fit
+    fit._settle(None, _Shot(560.1), None, None)  # and the first fit itself
+    assert flips == [560.1, 560.1]
