@@ -253,9 +253,9 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     A joint fit of several runs starts with shooting over all of them, in ``workers``
     processes (default one per core, ``run_pool.py``), and falls back to the collocation.
     One run (``first="shooting"``): single shooting over the growing windows first (ending
-    off the floor or unconverged after a window past the first that ran out of Jacobians,
-    again over the ladder in halves), kept when it ends at the log's own noise floor
-    (``_shooting_first``); ``first="collocation"``
+    off the floor or unconverged, again over the ladder in halves), kept when it ends at
+    the log's own noise floor, or off it when both ladders end at the same cost and follow
+    the launch (``_shooting_first``); ``first="collocation"``
     goes straight to the collocation."""
     if first not in ("shooting", "collocation"):
         raise UserError(f"first: {first!r} is not 'shooting' or 'collocation'")
@@ -420,11 +420,13 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     """Single shooting over the growing windows of the collocation (the launch left out
     until the whole run), kept only when it ends at the noise floor the log itself shows
     (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
-    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). When it ends elsewhere and a window
-    after the first ran out of Jacobians before it arrived, the ladder is tried again in
-    halves from the first window's point (``_finer_windows``), and the better of the two
-    goes on. Else the collocation fits: (None, the converged shooting fit for
-    ``_better_of``, or None when neither converged)."""
+    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). When it ends elsewhere, the ladder
+    is tried again in halves from the first window's point (``_finer_windows``) if a window
+    after the first ran out of Jacobians before it arrived, or, as a second opinion, if the
+    fit follows the launch; the better of the two goes on. Two that follow the launch and
+    end at the same cost (``polish.BETTER_COST``) off the floor are kept there, said in the
+    method and the first warning: the model, not a basin. Else the collocation fits: (None,
+    the converged shooting fit for ``_better_of``, or None when neither converged)."""
     t0 = time.perf_counter()
     prob = _build(runs, params, win, groups=groups, sigma=sigma, channels=channels,
                   max_rate_hz=max_rate_hz, intervals_per_s=intervals_per_s, degree=degree,
@@ -454,9 +456,9 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
                 f": again over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
         sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
                                     z0=points[0][0], log=log)
-        sh2, r2, why2, launch2 = _settle(prob, sh2, target, log, " (finer windows)",
-                                         tried=sh.cost if r is not None else None)
-        agree = (r is not None and r2 is not None
+        sh2, r2, why2, launch2 = _settle(prob, sh2, target, log, " (finer windows)")
+        # the same fit twice: both converged, both follow the launch, at the same cost
+        agree = (r is not None and r2 is not None and launch_ok and launch2
                  and abs(sh2.cost - sh.cost) <= polish_mod.BETTER_COST)
         # the better of the two: one at the floor, else the lower cost
         if r2 is not None and (r is None or (why2 == "", -sh2.cost) > (why == "", -sh.cost)):
@@ -466,23 +468,22 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
             log("  shooting did not converge: the collocation fits")
         return None, None
     launch_in = True if min(win(r_)[0] for r_ in runs) < LAUNCH_LAST_S else None
-    if why and not (agree and launch_ok):
+    if why and not agree:
         if log:
             log(f"  shooting ends off the noise floor ({why}): the collocation fits")
         return None, _RunnerUp(prob, sh, target, r[0], why, launch_in, t0, t1, halved)
-    worst = noise_mod.misfit_over_noise(prob, r[0])[0]
     res = _from_shooting(prob, sh, target, with_covariance, hessian, t0, t1, r[0])
     more = " (finer windows)" if halved else ""
     if why:  # two ladders, one in halves, end at the same cost: the model, not a basin
         res.method = (f"single shooting over growing windows{more} (two window ladders end "
                       f"at the same cost, off the noise floor: {why})")
         res.warnings.insert(0, f"the fit ends off the noise floor: {why}; two window "
-                               f"ladders end there, so the model misses something this "
-                               f"log shows (see the misfit per channel)")
+                               f"ladders end there: the model misses something in this log")
         if log:
             log(f"  two window ladders end at the same cost off the noise floor ({why}): "
                 f"that fit is kept")
     else:
+        worst = noise_mod.misfit_over_noise(prob, r[0])[0]
         res.method = (f"single shooting over growing windows{more} (every channel within "
                       f"{worst:.2f}x the noise the log shows)")
     res.launch_fitted = launch_in
@@ -499,17 +500,15 @@ def _finer_windows(stages: list[tuple[float | None, float, int]]
     return out
 
 
-def _settle(prob, sh, target, log, more: str = "", tried: float | None = None
+def _settle(prob, sh, target, log, more: str = ""
             ) -> tuple[object, tuple | None, str | None, bool]:
     """A windowed shooting fit judged: (the fit, with a timer tried across the finger
-    release it ended next to, unless a fit at the same cost, ``tried``, had that tried
-    already; its simulation, None unless it converged; why it is off the noise floor: "" at
-    the floor, None unless it converged; whether it follows the launch,
+    release it ended next to; its simulation, None unless it converged; why it is off the
+    noise floor: "" at the floor, None unless it converged; whether it follows the launch,
     ``LAUNCH_MISFIT_SIGMA``)."""
     sh.label = f"single shooting over growing windows{more} (sensitivity LM)"
     r = polish_mod.simulate(prob, sh.z, target) if sh.converged else None
-    same = tried is not None and abs(sh.cost - tried) <= polish_mod.BETTER_COST
-    if r is not None and not same:  # a timer next to a finger release: the other side tried
+    if r is not None:  # a timer ended next to a finger release: the other side tried
         flipped = timer_flips.across_releases(prob, sh, target, log, sim=r)
         if flipped is not sh:
             sh, r = flipped, polish_mod.simulate(prob, flipped.z, target)

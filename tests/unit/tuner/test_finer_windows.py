@@ -74,7 +74,7 @@ def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False,
     monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
     verdicts = iter(script)
 
-    def settle(prob, sh, target, log, more="", tried=None):
+    def settle(prob, sh, target, log, more=""):
         cost, why, *launch = next(verdicts)
         sh.label = f"shooting{more}"
         return sh, (None if why is None else (np.ones(3),)), why, launch[0] if launch else True
@@ -144,6 +144,17 @@ def test_two_ladders_at_the_same_cost_off_the_floor_are_kept(monkeypatch):
     assert len(calls) == 2 and res is None and runner_up.sh.cost == 560.11
 
 
+def test_two_fits_at_the_same_cost_one_missing_the_launch_are_not_the_same_fit(monkeypatch):
+    """Either of the two missing the launch, the collocation fits (it can leave the launch
+    out), whichever of them is the better."""
+    followed, missed = (560.1, "rpm at 1.50x", True), (560.4, "the launch missed", False)
+    (res, runner_up), _ = _first(monkeypatch, [missed, followed], arrived=(True, False))
+    assert res is None and runner_up.sh.cost == 560.1 and runner_up.halved
+    (res, runner_up), _ = _first(monkeypatch, [followed, (560.3, "the launch missed", False)],
+                                 arrived=(True, False))
+    assert res is None and runner_up.sh.cost == 560.1 and not runner_up.halved
+
+
 def test_a_worse_second_ladder_is_not_kept(monkeypatch):
     """Both off the floor, the better one is the collocation's runner-up."""
     (res, runner_up), calls = _first(monkeypatch, [(500.0, "accel at 2x"),
@@ -194,17 +205,3 @@ def test_a_kept_runner_up_says_whether_it_is_the_halved_fit(monkeypatch):
         best = fit._better_of(worse, u, False, "gn", 0.0, None)
         assert best.method.startswith("single shooting over growing windows")
         assert ("(finer windows)" in best.method) is halved
-
-
-def test_a_second_fit_at_the_first_ones_cost_does_not_try_its_timers_again(monkeypatch):
-    flips = []
-    monkeypatch.setattr(fit.polish_mod, "simulate", lambda prob, z, sharp: (np.ones(3),))
-    monkeypatch.setattr(fit.timer_flips, "across_releases",
-                        lambda prob, sh, target, log, sim: flips.append(sh.cost) or sh)
-    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R: (1.6, "rpm"))
-    monkeypatch.setattr(fit, "_launch_misfit", lambda prob, R: (1.0, "accel"))
-    fit._settle(None, _Shot(560.1), None, None, tried=560.2)
-    assert flips == []  # the first fit, at the same cost, had its timers tried
-    fit._settle(None, _Shot(560.1), None, None, tried=600.0)  # control: another fit
-    fit._settle(None, _Shot(560.1), None, None)  # and the first fit itself
-    assert flips == [560.1, 560.1]
