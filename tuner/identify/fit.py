@@ -113,8 +113,12 @@ STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends t
 # A shooting ladder that ends off the floor after a window that ran out of Jacobians is fitted
 # again in halves (1.0, 1.75, 2.5 s) from the first window's point: on the SYNTHETIC
 # campaign's camp11 (seed 2026) 378.18 at the floor in 26 s where the collocation took 69 s,
-# on seed 31's camp03 518 in 27 s against the collocation's 2335 in 106 s [ours, measured
-# 2026-12-18; the halving is the rule, not a tuned value]
+# on seed 31's camp03 518 in 27 s against the collocation's 2335 in 106 s. A fit off the
+# floor that follows the launch gets the same second ladder as a second opinion; both at the
+# same cost (polish.BETTER_COST), it is kept without the collocation: on the six bundled
+# runs with the reference recipe the two ladders ended 0.00-0.04 apart, where the
+# collocation, 19-37 s, also reached that cost [ours, measured 2026-12-18; the halving and
+# the agreement are the rule, no value tuned]
 
 
 def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
