@@ -193,9 +193,7 @@ class Tally:
 
 def tally(st: optuna.Study, setups: Setups) -> Tally:
     trials = st.get_trials(deepcopy=False)
-    tried = sum(not is_duplicate(t) for t in trials
-                if t.state in COUNTED + (TrialState.RUNNING,))
-    return Tally(tried, len(trials), len(setups.held(trials)))
+    return Tally(setups.tried(trials), len(trials), len(setups.held(trials)))
 
 
 class Budget:

@@ -70,11 +70,21 @@ def unique(trials: Iterable[FrozenTrial]) -> list[FrozenTrial]:
 
 
 class Setups:
-    """The setups held by the trials of one study of a space with parameters ``names``."""
+    """The setups held by the trials of one study of a space with parameters ``names``.
+
+    Finished trials no longer change: each is read once (its setup, whether it holds it),
+    and a study's trial list, which only grows, is read from the first trial not finished
+    at the last call. A study of thousands of trials costs a call the trials still running,
+    not all of them (``held`` was 0.74 ms a call at 600 trials, three calls a trial)."""
 
     def __init__(self, names: Iterable[str]):
         self.names = frozenset(names)
         self._keys: dict[int, Key | None] = {}  # finished trials (they no longer change)
+        self._done: dict[Key, int] = {}  # setups held by finished trials: the lowest number
+        self._done_ids: set[int] = set()  # the finished trials read
+        self._done_numbers: set[int] = set()  # ... by number, those that hold a setup
+        self._n_done_tried = 0  # ... that tried a setup (not a duplicate)
+        self._prefix: tuple[int, int] = (0, -1)  # leading finished trials: count, last id
 
     def key(self, trial: FrozenTrial) -> Key | None:
         """The trial's setup, or None while it has not every parameter of the space."""
@@ -85,9 +95,56 @@ class Setups:
             self._keys[trial._trial_id] = key
         return key
 
+    def _read(self, trials: Iterable[FrozenTrial]) -> list[FrozenTrial]:
+        """Takes in the finished trials not read yet; returns the unfinished ones."""
+        trials = trials if isinstance(trials, list) else list(trials)
+        n, last = self._prefix
+        if not (n <= len(trials) and (n == 0 or trials[n - 1]._trial_id == last)):
+            n = 0  # another list: read from its start (a trial read once is not read again)
+        live = []
+        for t in trials[n:]:
+            if t._trial_id in self._done_ids:
+                continue
+            if not t.state.is_finished():
+                live.append(t)
+                continue
+            self._done_ids.add(t._trial_id)
+            if is_duplicate(t):
+                continue
+            self._n_done_tried += 1
+            key = self.key(t) if t.state in HOLDING else None
+            if key is not None:
+                self._done_numbers.add(t.number)
+                if key not in self._done or t.number < self._done[key]:
+                    self._done[key] = t.number
+        while n < len(trials) and trials[n]._trial_id in self._done_ids:
+            n += 1
+        self._prefix = (n, trials[n - 1]._trial_id if n else -1)
+        return live
+
     def held(self, trials: Iterable[FrozenTrial], exclude: int | None = None
              ) -> dict[Key, int]:
         """Setups held (result or simulation under way): key -> the lowest trial number."""
+        trials = trials if isinstance(trials, list) else list(trials)
+        live = self._read(trials)
+        if exclude in self._done_numbers:  # a finished trial left out: read them all
+            return self._held_all(trials, exclude)
+        out = dict(self._done)
+        for t in live:
+            if t.state not in HOLDING or t.number == exclude or is_duplicate(t):
+                continue
+            key = self.key(t)
+            if key is not None and (key not in out or t.number < out[key]):
+                out[key] = t.number
+        return out
+
+    def tried(self, trials: Iterable[FrozenTrial]) -> int:
+        """Trials that tried a setup, finished or running (duplicates are not)."""
+        live = self._read(trials)
+        return self._n_done_tried + sum(t.state == TrialState.RUNNING and not is_duplicate(t)
+                                        for t in live)
+
+    def _held_all(self, trials: list[FrozenTrial], exclude: int | None) -> dict[Key, int]:
         out: dict[Key, int] = {}
         for t in trials:
             if t.state not in HOLDING or t.number == exclude or is_duplicate(t):

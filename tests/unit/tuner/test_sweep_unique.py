@@ -227,3 +227,66 @@ def test_the_setup_lock_fits_the_storage(tmp_path):
         assert lock._path == f"{tmp_path / 't.db'}.setups.flock"
     with setup_lock(optuna.storages.InMemoryStorage(), "s")() as lock:
         assert lock is None
+
+
+def _held_ref(trials, names, exclude=None) -> dict:
+    """What ``Setups.held`` answers, read from every trial (the rule, without its cache)."""
+    out: dict = {}
+    for t in trials:
+        if (t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING)
+                and t.number != exclude and DUPLICATE_ATTR not in t.user_attrs
+                and set(names) <= t.params.keys()):
+            k = key_of(t)
+            out[k] = min(out.get(k, t.number), t.number)
+    return out
+
+
+def _tried_ref(trials) -> int:
+    return sum(DUPLICATE_ATTR not in t.user_attrs for t in trials
+               if t.state != TrialState.WAITING)
+
+
+def test_the_setups_read_once_answer_as_the_whole_study_read_again():
+    """``Setups`` reads a finished trial once and the list from its first unfinished trial:
+    at every step of a study whose trials finish out of order, as COMPLETE, PRUNED or FAIL,
+    some duplicates, some without every parameter, its first trial running for most of it,
+    it answers what reading every trial answers, with a trial left out too (also a finished
+    one). Control: the steps hold what a cache that missed a change would get wrong."""
+    import random
+
+    names = ["a", "b"]
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    rng = random.Random(7)
+    setups = Setups(names)
+    first = study.ask()  # running until step 300: the list's first trial is unfinished
+    for n in names:
+        first.suggest_int(n, 0, 2)
+    running: list[optuna.Trial] = []
+    out_of_order = live_only = finished_left_out = 0
+    for step in range(400):
+        if step == 300:
+            study.tell(first, 1.0)
+        elif running and (len(running) > 3 or rng.random() < 0.5):
+            tr = running.pop(rng.randrange(len(running)))
+            out_of_order += any(r.number < tr.number for r in running)
+            state = rng.choice([TrialState.COMPLETE] * 3 + [TrialState.PRUNED,
+                                                           TrialState.FAIL])
+            study.tell(tr, 1.0 if state == TrialState.COMPLETE else None, state=state)
+        else:
+            tr = study.ask()
+            if rng.random() < 0.9:  # (a few stay without every parameter)
+                for n in names:
+                    tr.suggest_int(n, 0, 2)
+            if rng.random() < 0.15:
+                tr.set_user_attr(DUPLICATE_ATTR, 0)
+            running.append(tr)
+        trials = study.get_trials(deepcopy=False)
+        ref = _held_ref(trials, names)
+        assert setups.held(trials) == ref, step
+        assert setups.tried(trials) == _tried_ref(trials), step
+        ex = rng.choice(trials)
+        assert setups.held(trials, exclude=ex.number) == _held_ref(trials, names,
+                                                                   ex.number), step
+        finished_left_out += ex.state.is_finished() and ex.number in ref.values()
+        live_only += any(trials[n].state == TrialState.RUNNING for n in ref.values())
+    assert out_of_order > 20 and live_only > 20 and finished_left_out > 20
