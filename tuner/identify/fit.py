@@ -118,7 +118,12 @@ STAGE_WINDOWS_S = (1.0, 2.5)  # the fit's data windows grow through these ends t
 # same cost (polish.BETTER_COST), it is kept without the collocation: on the six bundled
 # runs with the reference recipe the two ladders ended 0.00-0.04 apart, where the
 # collocation, 19-37 s, also reached that cost [ours, measured 2026-12-18; the halving and
-# the agreement are the rule, no value tuned]
+# the agreement are the rule, no value tuned]. A window that ran out off the noise floor on
+# its own samples (SHOOT_ACCEPT_NOISE) is halved before the whole run is fitted from it:
+# SYNTHETIC seed 31's camp03 10 s against 28 s, seed 2026's camp11 10 s against 24 s, seed
+# 4242's camp08 7 s against 17 s, at the same costs; a window that ran out at its own floor
+# goes on to the whole run (seed 4242: 0.98-1.08x against 3.05-4.69x for the two halved)
+# [ours, measured 2026-12-18 evening, the fit's own floor rule]
 
 
 def _launch_misfit(prob: problem.Problem, R: np.ndarray) -> tuple[float, str]:
@@ -424,10 +429,14 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     """Single shooting over the growing windows of the collocation (the launch left out
     until the whole run), kept only when it ends at the noise floor the log itself shows
     (every channel within ``SHOOT_ACCEPT_NOISE`` x ``noise.log_noise``) and follows the
-    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). When it ends elsewhere, the ladder
-    is tried again in halves from the first window's point (``_finer_windows``) if a window
-    after the first ran out of Jacobians before it arrived, or, as a second opinion, if the
-    fit follows the launch; the better of the two goes on. Two that follow the launch and
+    launch (``LAUNCH_MISFIT_SIGMA``): (its result, None). A window after the first that ran
+    out of Jacobians off the floor of its own samples (``_window_off_floor``) has the
+    ladder tried in halves from the first window's point (``_finer_windows``) before the
+    whole run; the whole run from the first ladder's last window is fitted only when the
+    halved ladder ends off the floor.
+    When the first ladder ends elsewhere, the ladder in halves is tried if a window after
+    the first ran out, or, as a second opinion, if the fit follows the launch; the better
+    of the two goes on. Two that follow the launch and
     end at the same cost (``polish.BETTER_COST``) off the floor are kept there, said in the
     method and the first warning: the model, not a basin. Else the collocation fits: (None,
     the converged shooting fit for ``_better_of``, or None when neither converged)."""
@@ -445,28 +454,50 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
     t1 = time.perf_counter()
     points: list[tuple[np.ndarray, bool]] = []
     its = min(max_iter, SHOOTING_MAX_ITER)
-    sh = shooting_mod.windowed(prob, target, stages, coarse_max_iter=JOINT_COARSE_MAX_ITER,
-                               max_iter=its, points=points, log=log)
-    sh, r, why, launch_ok = _settle(prob, sh, target, log)
-    finer, halved, agree = _finer_windows(stages), False, False
+    finer, agree = _finer_windows(stages), False
+    # the windows first (``max_iter`` 0: not the whole run yet)
+    ladder = shooting_mod.windowed(prob, target, stages, max_iter=0, points=points, log=log,
+                                   coarse_max_iter=JOINT_COARSE_MAX_ITER)
     ran_out = not all(ok for _, ok in points[1:])  # a window after the first did not arrive
-    if why != "" and len(finer) > len(stages) and (ran_out or (r is not None and launch_ok)):
-        # the ladder in halves, from the first window's point (the same first window): a
-        # step of the ladder too long for this run (a window ran out of Jacobians before it
-        # arrived), or a second opinion on a fit off the floor that follows the launch (a
-        # launch the model misses is for the collocation, which can leave it out)
+    second, halved = None, False
+    if ran_out and len(finer) > len(stages) and _window_off_floor(prob, target, stages,
+                                                                  points, log):
+        # a step of the ladder too long for this run: the ladder in halves from the first
+        # window's point (the same first window) before the whole run
         if log:
-            log(f"  shooting ends {f'off the noise floor ({why})' if why else 'unconverged'}"
-                f": again over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
+            log(f"  a window ran out of Jacobians off its floor: the ladder in halves "
+                f"first, over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
         sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
                                     z0=points[0][0], log=log)
-        sh2, r2, why2, launch2 = _settle(prob, sh2, target, log, " (finer windows)")
-        # the same fit twice: both converged, both follow the launch, at the same cost
-        agree = (r is not None and r2 is not None and launch_ok and launch2
-                 and abs(sh2.cost - sh.cost) <= polish_mod.BETTER_COST)
-        # the better of the two: one at the floor, else the lower cost
-        if r2 is not None and (r is None or (why2 == "", -sh2.cost) > (why == "", -sh.cost)):
-            sh, r, why, launch_ok, halved = sh2, r2, why2, launch2, True
+        second = _settle(prob, sh2, target, log, " (finer windows)")
+        if second[2] == "":  # at the floor: the first ladder's whole run is not needed
+            (sh, r, why, launch_ok), halved = second, True
+    if not halved:  # the first ladder's whole run, from its last window
+        sh = shooting_mod.windowed(prob, target, [], max_iter=its,
+                                   z0=points[-1][0] if points else None)
+        sh.iterations += ladder.iterations
+        sh.wall_s += ladder.wall_s
+        sh, r, why, launch_ok = _settle(prob, sh, target, log)
+        if why != "" and len(finer) > len(stages) and (ran_out or (r is not None and launch_ok)):
+            # the ladder in halves, from the first window's point (the same first window): a
+            # step of the ladder too long for this run (a window ran out of Jacobians before it
+            # arrived), or a second opinion on a fit off the floor that follows the launch (a
+            # launch the model misses is for the collocation, which can leave it out)
+            if second is None:
+                if log:
+                    log(f"  shooting ends "
+                        f"{f'off the noise floor ({why})' if why else 'unconverged'}: again over "
+                        f"windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
+                sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
+                                            z0=points[0][0], log=log)
+                second = _settle(prob, sh2, target, log, " (finer windows)")
+            sh2, r2, why2, launch2 = second
+            # the same fit twice: both converged, both follow the launch, at the same cost
+            agree = (r is not None and r2 is not None and launch_ok and launch2
+                     and abs(sh2.cost - sh.cost) <= polish_mod.BETTER_COST)
+            # the better of the two: one at the floor, else the lower cost
+            if r2 is not None and (r is None or (why2 == "", -sh2.cost) > (why == "", -sh.cost)):
+                sh, r, why, launch_ok, halved = sh2, r2, why2, launch2, True
     if r is None:
         if log:
             log("  shooting did not converge: the collocation fits")
@@ -492,6 +523,24 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
                       f"{worst:.2f}x the noise the log shows)")
     res.launch_fitted = launch_in
     return res, None
+
+
+def _window_off_floor(prob, target, stages, points, log) -> bool:
+    """A window after the first ran out of Jacobians before it arrived and ends off the
+    noise floor on its own samples (a channel above ``SHOOT_ACCEPT_NOISE`` x the log's
+    noise): the step of the ladder to it was too long for this run."""
+    for (a, b, _), (z, arrived) in zip(stages[1:], points[1:], strict=False):
+        if arrived:
+            continue
+        r = polish_mod.simulate(prob, z, target)
+        worst, where = (noise_mod.misfit_over_noise(prob, r[0], (a or 0.0, b))
+                        if r is not None else (np.inf, "no simulation"))
+        if log:
+            log(f"  the window to {b:g} s ran out of Jacobians at {worst:.2f}x the noise on "
+                f"its samples ({where})")
+        if worst > SHOOT_ACCEPT_NOISE:
+            return True
+    return False
 
 
 def _finer_windows(stages: list[tuple[float | None, float, int]]

@@ -33,12 +33,16 @@ def log_noise(d: RunData) -> np.ndarray:
     return out
 
 
-def misfit_over_noise(prob: Problem, R: np.ndarray) -> tuple[float, str]:
+def misfit_over_noise(prob: Problem, R: np.ndarray,
+                      window_s: tuple[float, float] | None = None) -> tuple[float, str]:
     """The largest residual RMS over the log's own noise, of one channel of one run, from
-    the residual rows ``R`` of ``prob``, and that channel's name."""
+    the residual rows ``R`` of ``prob`` (those of the samples in ``window_s``, if given),
+    and that channel's name."""
     worst, name = 0.0, ""
     noises: dict[int, np.ndarray] = {}  # per run (by identity: names may repeat)
-    for d, k, r, _ in prob.channel_residuals(R):
+    for d, k, r, t in prob.channel_residuals(R):
+        if window_s is not None:
+            r = r[(t >= window_s[0]) & (t <= window_s[1])]
         if id(d) not in noises:
             noises[id(d)] = log_noise(d)
         noise = noises[id(d)][k]

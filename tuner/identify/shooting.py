@@ -132,7 +132,8 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
     first, from the prior, with the tables as levels for ``coarse_max_iter`` steps), then
     all the data for ``max_iter`` Jacobians. The result is the last stage's; ``points``, if
     given, receives each window stage's end: (its point, whether it arrived before its
-    Jacobians ran out); ``iterations`` counts this call's steps (from ``z0``: not those
+    Jacobians ran out); with ``max_iter`` 0 the whole run is not fitted (nor simulated: the
+    result's cost is NaN); ``iterations`` counts this call's steps (from ``z0``: not those
     that led there). Each window is simulated to its end only (``polish.horizon``): the
     same cost in a fraction of the time."""
     t0 = time.perf_counter()
@@ -156,6 +157,9 @@ def windowed(prob: Problem, sharp: np.ndarray, stages: list[tuple[float | None, 
             log(f"  shooting, window {a or 0:g}-{b if b is not None else 'end'} s: cost "
                 f"{c.cost:.6g} in "
                 f"{c.iterations} steps")
+    if max_iter == 0:  # the windows only: where they end, not simulated again
+        return Polish(False, z, np.array([]), np.nan, np.nan, steps, time.perf_counter() - t0,
+                      None, None, "the windows only")
     out = lm(prob, z, sharp, np.eye(prob.n_z), max_iter, 1e-6, None, None)
     out.iterations += steps
     out.wall_s = time.perf_counter() - t0

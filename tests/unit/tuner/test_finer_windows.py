@@ -51,25 +51,34 @@ class _Shot:
     z: np.ndarray = field(default_factory=lambda: np.zeros(2))
     converged: bool = True
     label: str = ""
+    iterations: int = 0
+    wall_s: float = 0.0
 
 
-def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False, False)):
-    """``_shooting_first`` on a stand-in problem whose windowed fits end as ``script`` says:
-    (cost, why off the floor: "" at it, None unconverged[, follows the launch: True]), the
-    first ladder's windows arrived or not as ``arrived`` says (window j of call k ends at
-    10 k + j + 1); returns (its result, the ladders and starts the windowed fits got)."""
-    calls = []
+def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False, False),
+           window_off: bool = False):
+    """``_shooting_first`` on a stand-in problem whose windowed fits end as ``script`` says,
+    in the order they end: (cost, why off the floor: "" at it, None unconverged[, follows
+    the launch: True]); the first ladder's windows arrived or not as ``arrived`` says
+    (window j of ladder k ends at 10 k + j + 1), a window that ran out off its own floor
+    or not as ``window_off`` says; returns (its result, the ladders and starts the windowed
+    fits got: a ladder's whole run, fitted on from its last window, is not a new one)."""
+    calls, fits = [], []
     prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
                            n_z=2, n_data=10)
     monkeypatch.setattr(fit, "_build", lambda *a, **k: prob)
 
-    def windowed(prob, target, stages, *, z0=None, points=None, **_):
-        k = len(calls)
-        calls.append(([b for _, b, _ in stages], None if z0 is None else z0.copy()))
-        if points is not None:
-            points += [(np.full(2, 10.0 * k + j + 1.0), arrived[j])
-                       for j in range(len(stages))]
-        return _Shot(script[k][0])
+    def windowed(prob, target, stages, *, z0=None, points=None, max_iter=60, **_):
+        if stages:
+            k = len(calls)
+            calls.append(([b for _, b, _ in stages], None if z0 is None else z0.copy()))
+            if points is not None:
+                points += [(np.full(2, 10.0 * k + j + 1.0), arrived[j])
+                           for j in range(len(stages))]
+        if max_iter == 0:
+            return _Shot(np.nan, converged=False)
+        fits.append(len(calls) - 1)  # the ladder this whole-run fit ends
+        return _Shot(script[len(fits) - 1][0])
 
     monkeypatch.setattr(fit.shooting_mod, "windowed", windowed)
     verdicts = iter(script)
@@ -80,7 +89,9 @@ def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False,
         return sh, (None if why is None else (np.ones(3),)), why, launch[0] if launch else True
 
     monkeypatch.setattr(fit, "_settle", settle)
-    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R: (1.0, "rpm"))
+    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise", lambda prob, R, w=None: (1.0,
+                                                                                   "rpm"))
+    monkeypatch.setattr(fit, "_window_off_floor", lambda *a: window_off)
     monkeypatch.setattr(fit, "_from_shooting", lambda prob, sh, *a: SimpleNamespace(
         cost=sh.cost, method="", warnings=[]))
     kw = dict(groups=["aero"], win=lambda r: (0.05, 4.5), sigma=None, channels=None,
@@ -205,3 +216,59 @@ def test_a_kept_runner_up_says_whether_it_is_the_halved_fit(monkeypatch):
         best = fit._better_of(worse, u, False, "gn", 0.0, None)
         assert best.method.startswith("single shooting over growing windows")
         assert ("(finer windows)" in best.method) is halved
+
+
+def test_a_window_that_ran_out_off_its_own_floor_is_halved_before_the_whole_run(
+        monkeypatch):
+    """The step of the ladder to a window was too long (it ran out of Jacobians, off the
+    noise floor on its own samples): the ladder in halves from the first window's point
+    comes before the whole run, which is then not fitted from that window when the halved
+    ladder ends at the floor (SYNTHETIC seed 4242's camp08: 7.4 s against 16.9 s, seed
+    2026's camp11 10.1 s against 24.2 s, at the same costs)."""
+    (res, runner_up), calls = _first(monkeypatch, [(378.0, "")], window_off=True)
+    assert calls == [([1.0, 2.5], None), ([1.75, 2.5], calls[1][1])]
+    np.testing.assert_array_equal(calls[1][1], [1.0, 1.0])  # the first window's end
+    assert runner_up is None and res.cost == 378.0 and "finer windows" in res.method
+    # control: a window that ran out at its own floor: the whole run first, at the floor
+    (res, _), calls = _first(monkeypatch, [(380.0, "")])
+    assert calls == [([1.0, 2.5], None)] and res.cost == 380.0
+    assert "finer" not in res.method
+
+
+def test_a_halved_ladder_off_the_floor_first_is_not_fitted_twice(monkeypatch):
+    """Halved first and off the floor, the first ladder's whole run is fitted, and the
+    better of the two goes on as before: the halved ladder is not fitted again."""
+    (res, runner_up), calls = _first(monkeypatch, [(900.0, "accel at 4x"),
+                                                   (500.0, "accel at 2x")], window_off=True)
+    assert [c[0] for c in calls] == [[1.0, 2.5], [1.75, 2.5]]
+    assert res is None and runner_up.sh.cost == 500.0 and not runner_up.halved
+    (res, runner_up), calls = _first(monkeypatch, [(378.5, "accel at 1.6x"),
+                                                   (900.0, "accel at 4x")], window_off=True)
+    assert len(calls) == 2 and res is None and runner_up.halved
+
+
+def test_a_window_is_judged_on_its_own_samples(joint, monkeypatch):
+    """``_window_off_floor`` judges each window after the first that ran out (not one that
+    arrived, nor the first) on the samples of that window only, against
+    ``SHOOT_ACCEPT_NOISE``; ``misfit_over_noise`` with a window counts only its samples.
+    Control: the whole run's misfit of the same residuals is far above the window's."""
+    prob, _, _ = joint
+    R = np.zeros(prob.n_data + 5)
+    for rn in prob.runs:  # a misfit after 0.5 s only
+        t = rn.data.t_s[rn.obs_idx // len(rn.data.channels)]
+        R[np.arange(len(R))[rn.data_rows][t > 0.5]] = 50.0
+    inside = fit.noise_mod.misfit_over_noise(prob, R, (0.0, 0.5))[0]
+    whole = fit.noise_mod.misfit_over_noise(prob, R)[0]
+    assert inside == 0.0 and whole > 10.0
+    seen = []
+    monkeypatch.setattr(fit.polish_mod, "simulate", lambda prob, z, sharp: (z * 0 + R,))
+    monkeypatch.setattr(fit.noise_mod, "misfit_over_noise",
+                        lambda prob, R, w: (seen.append(w) or (2.0 if w[1] > 2 else 1.0), "x"))
+    z = np.zeros(1)
+    stages = [(0.2, 1.0, 15), (0.2, 1.75, 15), (0.2, 2.5, 15)]
+    assert fit._window_off_floor(prob, None, stages, [(z, False), (z, False), (z, True)],
+                                 None) is False
+    assert seen == [(0.2, 1.75)]  # the first window and an arrived one are not judged
+    assert fit._window_off_floor(prob, None, stages, [(z, True), (z, True), (z, False)],
+                                 None) is True
+    assert seen[-1] == (0.2, 2.5)
