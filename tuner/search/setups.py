@@ -74,8 +74,10 @@ class Setups:
 
     Finished trials no longer change: each is read once (its setup, whether it holds it),
     and a study's trial list, which only grows, is read from the first trial not finished
-    at the last call. A study of thousands of trials costs a call the trials still running,
-    not all of them (``held`` was 0.74 ms a call at 600 trials, three calls a trial)."""
+    at the last call (a list that does not continue the last one is read from its start).
+    A call costs a look at the trials from there and a copy of the setups held, not a read
+    of every trial (``held`` was 0.74 ms a call at 600 trials, three calls a trial). Every
+    call passes every trial of one study (``get_trials``): what was read stays held."""
 
     def __init__(self, names: Iterable[str]):
         self.names = frozenset(names)

@@ -41,6 +41,15 @@ def test_a_ladder_goes_on_from_a_window_point(joint):
     rest = shooting.windowed(prob, sharp, stages[1:], max_iter=3, z0=pts[0][0])
     np.testing.assert_array_equal(rest.z, whole.z)
     assert rest.cost == whole.cost
+    # the windows alone (``max_iter`` 0: the whole run neither fitted nor simulated), then
+    # the whole run from the last window's end: the same fit to the bit as in one call
+    pts2: list[tuple[np.ndarray, bool]] = []
+    only = shooting.windowed(prob, sharp, stages, coarse_max_iter=2, max_iter=0, points=pts2)
+    assert np.isnan(only.cost) and not only.converged and len(pts2) == 2
+    np.testing.assert_array_equal(only.z, pts[1][0])
+    on = shooting.windowed(prob, sharp, [], max_iter=3, z0=pts2[-1][0])
+    np.testing.assert_array_equal(on.z, whole.z)
+    assert on.cost == whole.cost and on.iterations + only.iterations == whole.iterations
     cold = shooting.windowed(prob, sharp, stages[1:], coarse_max_iter=2, max_iter=3)
     assert not np.array_equal(cold.z, whole.z)
 
@@ -55,6 +64,15 @@ class _Shot:
     wall_s: float = 0.0
 
 
+class _Calls(list):
+    """The ladders (window ends, start) the windowed fits got, and ``whole_from``: the
+    starts of the whole runs fitted on from a ladder's last window."""
+
+    def __init__(self):
+        super().__init__()
+        self.whole_from: list[np.ndarray | None] = []
+
+
 def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False, False),
            window_off: bool = False):
     """``_shooting_first`` on a stand-in problem whose windowed fits end as ``script`` says,
@@ -63,7 +81,7 @@ def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False,
     (window j of ladder k ends at 10 k + j + 1), a window that ran out off its own floor
     or not as ``window_off`` says; returns (its result, the ladders and starts the windowed
     fits got: a ladder's whole run, fitted on from its last window, is not a new one)."""
-    calls, fits = [], []
+    calls, fits = _Calls(), []
     prob = SimpleNamespace(runs=[SimpleNamespace(data=SimpleNamespace(window=(0.0, 4.5)))],
                            n_z=2, n_data=10)
     monkeypatch.setattr(fit, "_build", lambda *a, **k: prob)
@@ -75,6 +93,8 @@ def _first(monkeypatch, script: list[tuple], arrived: tuple[bool, ...] = (False,
             if points is not None:
                 points += [(np.full(2, 10.0 * k + j + 1.0), arrived[j])
                            for j in range(len(stages))]
+        elif max_iter > 0:  # the whole run, fitted on from a ladder's last window
+            calls.whole_from.append(None if z0 is None else z0.copy())
         if max_iter == 0:
             return _Shot(np.nan, converged=False)
         fits.append(len(calls) - 1)  # the ladder this whole-run fit ends
@@ -229,9 +249,12 @@ def test_a_window_that_ran_out_off_its_own_floor_is_halved_before_the_whole_run(
     assert calls == [([1.0, 2.5], None), ([1.75, 2.5], calls[1][1])]
     np.testing.assert_array_equal(calls[1][1], [1.0, 1.0])  # the first window's end
     assert runner_up is None and res.cost == 378.0 and "finer windows" in res.method
-    # control: a window that ran out at its own floor: the whole run first, at the floor
+    assert calls.whole_from == []  # the first ladder's whole run is not fitted
+    # control: a window that ran out at its own floor: the whole run first, from the first
+    # ladder's last window (2.5 s), at the floor
     (res, _), calls = _first(monkeypatch, [(380.0, "")])
     assert calls == [([1.0, 2.5], None)] and res.cost == 380.0
+    np.testing.assert_array_equal(calls.whole_from[0], [2.0, 2.0])
     assert "finer" not in res.method
 
 
