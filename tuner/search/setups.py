@@ -130,15 +130,8 @@ class Setups:
         trials = trials if isinstance(trials, list) else list(trials)
         live = self._read(trials)
         if exclude in self._done_numbers:  # a finished trial left out: read them all
-            return self._held_all(trials, exclude)
-        out = dict(self._done)
-        for t in live:
-            if t.state not in HOLDING or t.number == exclude or is_duplicate(t):
-                continue
-            key = self.key(t)
-            if key is not None and (key not in out or t.number < out[key]):
-                out[key] = t.number
-        return out
+            return self._holding({}, trials, exclude)
+        return self._holding(dict(self._done), live, exclude)
 
     def tried(self, trials: Iterable[FrozenTrial]) -> int:
         """Trials that tried a setup, finished or running (duplicates are not)."""
@@ -146,8 +139,9 @@ class Setups:
         return self._n_done_tried + sum(t.state == TrialState.RUNNING and not is_duplicate(t)
                                         for t in live)
 
-    def _held_all(self, trials: list[FrozenTrial], exclude: int | None) -> dict[Key, int]:
-        out: dict[Key, int] = {}
+    def _holding(self, out: dict[Key, int], trials: Iterable[FrozenTrial],
+                 exclude: int | None) -> dict[Key, int]:
+        """``out`` with the setups the ``trials`` hold (the lowest number of each)."""
         for t in trials:
             if t.state not in HOLDING or t.number == exclude or is_duplicate(t):
                 continue
