@@ -196,6 +196,29 @@ def report(rows: dict[str, list[dict]]) -> dict:
     return out
 
 
+def _parts_gap(parts: list[dict], paths: list[Path]) -> str:
+    """What keeps ``parts`` (``--out`` files) from being one campaign: a run in two of them,
+    or (files that say which part they are) other campaigns, or parts missing; "" if
+    none."""
+    seen: dict[str, Path] = {}
+    for part, path in zip(parts, paths, strict=True):
+        for r in part["rows"].get("product", []):
+            if r["run"] in seen:
+                return f"run {r['run']} is in {seen[r['run']]} and in {path}"
+            seen[r["run"]] = path
+    about = [p.get("campaign") for p in parts]
+    if any(c is None for c in about):
+        return ""  # (files written before they said which part they are)
+    if len({(c["n"], c["seed"], c["part"][1]) for c in about}) > 1:
+        return "the files are parts of different campaigns (-n, --seed or N of --part)"
+    n_part = about[0]["part"][1]
+    missing = sorted(set(range(n_part)) - {c["part"][0] for c in about})
+    if missing:
+        return (f"part{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(f'{k}/{n_part}' for k in missing)} missing")
+    return ""
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-n", type=int, default=20, help="campaign runs (default 20)")
@@ -216,6 +239,9 @@ def main() -> int:
     if a.merge:
         rows = {"product": [], "peer": []}
         parts = [json.loads(f.read_text()) for f in a.merge]
+        gap = _parts_gap(parts, a.merge)
+        if gap:
+            sys.exit(f"identify_campaign: --merge: {gap}")
         for part in parts:
             for k in rows:
                 rows[k] += part["rows"].get(k, [])
@@ -224,7 +250,14 @@ def main() -> int:
         if a.json:
             print(json.dumps({"summary": out, "rows": rows}, default=float))
         return 0
-    k_part, n_part = (int(x) for x in a.part.split("/"))
+    try:
+        k_part, n_part = (int(x) for x in a.part.split("/"))
+    except ValueError:
+        ap.error(f"--part {a.part!r}: not K/N (two whole numbers, e.g. 0/2)")
+    if not 0 <= k_part < n_part:
+        ap.error(f"--part {a.part}: K counts from 0 and is below N (the parts of two: 0/2 "
+                 f"and 1/2)")
+    about = {"n": a.n, "seed": a.seed, "part": [k_part, n_part]}
     with tempfile.TemporaryDirectory(prefix="campaign_") as tmp:
         runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
         rows = {"product": [], "peer": []}
@@ -250,7 +283,8 @@ def main() -> int:
                       flush=True)
                 if a.out:  # after every fit: a stopped campaign keeps what it has
                     tmp_out = a.out.with_suffix(".tmp")
-                    tmp_out.write_text(json.dumps({"rows": rows}, default=float))
+                    tmp_out.write_text(json.dumps({"rows": rows, "campaign": about},
+                                                  default=float))
                     tmp_out.replace(a.out)
     out = report(rows)
     if a.json:
