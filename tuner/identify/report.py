@@ -100,13 +100,25 @@ def markdown_table(res: FitResult) -> str:
     return "\n".join(lines)
 
 
+def _steps(res: FitResult) -> str:
+    """The collocation's IPOPT iterations and the Levenberg-Marquardt steps on the simulated
+    model (a shooting fit has no IPOPT iteration)."""
+    parts = [f"{res.iterations} IPOPT iterations"] if getattr(res, "stages", None) else []
+    lm = getattr(getattr(res, "solution", None), "polish", None)
+    if lm is not None:
+        parts.append(f"{lm.iterations} LM steps")
+    return " + ".join(parts) or f"{res.iterations} iterations"
+
+
 def summary_text(res: FitResult, units: Units = "race") -> str:
     """A short plain-text summary: status, cost, each run's air (with its density altitude),
     RMS against noise (in race units or SI), warnings."""
-    cost = (f"cost {res.cost:.6g} simulated (collocation optimum {res.cost_collocation:.6g})"
-            if res.polished else f"cost {res.cost:.6g}")
+    colloc = getattr(res, "cost_collocation", float("nan"))
+    cost = f"cost {res.cost:.6g}" + (" simulated" if res.polished else "") + (
+        f" (collocation optimum {colloc:.6g})" if res.polished and math.isfinite(colloc)
+        else "")
     out = [f"status: {res.status} ({'converged' if res.success else 'NOT converged'}), "
-           f"{res.iterations} iterations, {cost}, {res.wall_s:.1f} s"]
+           f"{_steps(res)}, {cost}, {res.wall_s:.1f} s"]
     for r in res.runs:
         out.append(f"  {r.name:>12s} air {air_summary(r.params.track['air'], units)}")
         for c, v in r.rms.items():

@@ -28,3 +28,24 @@ def test_a_channel_above_one_and_a_half_sigma_is_named_a_misfit():
     assert not next(x for x in lines if "cannon" in x).endswith("misfit")
     run.rms["engine_speed_rad_s"] = 1.4
     assert misfit_warnings([run]) == []
+
+
+def test_the_status_line_counts_what_each_method_did():
+    """A shooting fit has no IPOPT iteration and no collocation optimum: its status line
+    gives its LM steps and no NaN. Control: a collocation fit refined on the simulated
+    model gives both its IPOPT iterations and the refinement's steps, and its optimum."""
+    from types import SimpleNamespace as Ns
+
+    from tuner.identify.report import summary_text
+
+    shot = Ns(cost=522.85, polished=True, status="Shooting_Converged", success=True,
+              iterations=0, wall_s=6.5, runs=[], warnings=[], stages=[],
+              cost_collocation=float("nan"), solution=Ns(polish=Ns(iterations=27)))
+    line = summary_text(shot).splitlines()[0]
+    assert "27 LM steps" in line and "nan" not in line and "IPOPT" not in line
+    coll = Ns(cost=377.5, polished=True, status="Solve_Succeeded", success=True,
+              iterations=41, wall_s=30.0, runs=[], warnings=[], stages=[object()],
+              cost_collocation=377.9, solution=Ns(polish=Ns(iterations=3)))
+    line = summary_text(coll).splitlines()[0]
+    assert "41 IPOPT iterations + 3 LM steps" in line
+    assert "(collocation optimum 377.9)" in line
