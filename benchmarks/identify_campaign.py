@@ -197,25 +197,36 @@ def report(rows: dict[str, list[dict]]) -> dict:
 
 
 def _parts_gap(parts: list[dict], paths: list[Path]) -> str:
-    """What keeps ``parts`` (``--out`` files) from being one campaign: a run in two of them,
-    or (files that say which part they are) other campaigns, or parts missing; "" if
-    none."""
-    seen: dict[str, Path] = {}
-    for part, path in zip(parts, paths, strict=True):
-        for r in part["rows"].get("product", []):
-            if r["run"] in seen:
-                return f"run {r['run']} is in {seen[r['run']]} and in {path}"
-            seen[r["run"]] = path
-    about = [p.get("campaign") for p in parts]
-    if any(c is None for c in about):
-        return ""  # (files written before they said which part they are)
-    if len({(c["n"], c["seed"], c["part"][1]) for c in about}) > 1:
-        return "the files are parts of different campaigns (-n, --seed or N of --part)"
-    n_part = about[0]["part"][1]
-    missing = sorted(set(range(n_part)) - {c["part"][0] for c in about})
-    if missing:
-        return (f"part{'s' if len(missing) > 1 else ''} "
-                f"{', '.join(f'{k}/{n_part}' for k in missing)} missing")
+    """What keeps ``parts`` (``--out`` files) from being one campaign: a run in two of them;
+    of the files that say which part of which campaign they hold, other campaigns (-n,
+    --seed, N, --recipe, the peer or not), a part missing or short of its runs (a stopped
+    part); "" if none."""
+    for method in ("product", "peer"):
+        seen: dict[str, Path] = {}
+        for part, path in zip(parts, paths, strict=True):
+            for r in part["rows"].get(method, []):
+                if r["run"] in seen:
+                    return f"run {r['run']} is in {seen[r['run']]} and in {path}"
+                seen[r["run"]] = path
+    known = [(p["campaign"], p, path) for p, path in zip(parts, paths, strict=True)
+             if "campaign" in p]  # (files written before they said which part they are)
+    if not known:
+        return ""
+    keys = ("n", "seed", "recipe", "peer")
+    if len({(*(c.get(k) for k in keys), c["part"][1]) for c, _, _ in known}) > 1:
+        return ("the files are parts of different campaigns (-n, --seed, N of --part, "
+                "--recipe or --no-peer)")
+    n_runs, n_part = known[0][0]["n"], known[0][0]["part"][1]
+    for c, p, path in known:
+        k = c["part"][0]
+        want, have = len(range(k, n_runs, n_part)), len(p["rows"].get("product", []))
+        if have < want:
+            return f"{path} (part {k}/{n_part}) holds {have} of its {want} runs: a stopped part"
+    if len(known) == len(parts):
+        missing = sorted(set(range(n_part)) - {c["part"][0] for c, _, _ in known})
+        if missing:
+            return (f"part{'s' if len(missing) > 1 else ''} "
+                    f"{', '.join(f'{k}/{n_part}' for k in missing)} missing")
     return ""
 
 
@@ -238,7 +249,15 @@ def main() -> int:
     keep_freed_memory()  # as `tuner fit` and the batch workers do (tuner/memory.py)
     if a.merge:
         rows = {"product": [], "peer": []}
-        parts = [json.loads(f.read_text()) for f in a.merge]
+        parts = []
+        for f in a.merge:
+            try:
+                part = json.loads(f.read_text())
+            except (OSError, ValueError) as exc:
+                sys.exit(f"identify_campaign: --merge: {f}: {exc}")
+            if not isinstance(part, dict) or not isinstance(part.get("rows"), dict):
+                sys.exit(f"identify_campaign: --merge: {f}: not a --out file (no 'rows')")
+            parts.append(part)
         gap = _parts_gap(parts, a.merge)
         if gap:
             sys.exit(f"identify_campaign: --merge: {gap}")
@@ -257,7 +276,10 @@ def main() -> int:
     if not 0 <= k_part < n_part:
         ap.error(f"--part {a.part}: K counts from 0 and is below N (the parts of two: 0/2 "
                  f"and 1/2)")
-    about = {"n": a.n, "seed": a.seed, "part": [k_part, n_part]}
+    if k_part >= a.n:
+        ap.error(f"--part {a.part}: part {k_part} has no runs of a campaign of {a.n} (-n)")
+    about = {"n": a.n, "seed": a.seed, "part": [k_part, n_part], "recipe": a.recipe,
+             "peer": not a.no_peer}
     with tempfile.TemporaryDirectory(prefix="campaign_") as tmp:
         runs = campaign.make_campaign(a.n, Path(tmp), a.seed)
         rows = {"product": [], "peer": []}

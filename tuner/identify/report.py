@@ -101,10 +101,11 @@ def markdown_table(res: FitResult) -> str:
 
 
 def _steps(res: FitResult) -> str:
-    """The collocation's IPOPT iterations and the Levenberg-Marquardt steps on the simulated
-    model (a shooting fit has no IPOPT iteration)."""
+    """The collocation's IPOPT iterations (its last solve) and the Levenberg-Marquardt steps
+    of the fit kept on the simulated model (a shooting fit has no IPOPT iteration)."""
     parts = [f"{res.iterations} IPOPT iterations"] if getattr(res, "stages", None) else []
-    lm = getattr(getattr(res, "solution", None), "polish", None)
+    sol = getattr(res, "solution", None)
+    lm = getattr(sol, "polish", None) or getattr(sol, "fallback", None)
     if lm is not None:
         parts.append(f"{lm.iterations} LM steps")
     return " + ".join(parts) or f"{res.iterations} iterations"
@@ -114,9 +115,11 @@ def summary_text(res: FitResult, units: Units = "race") -> str:
     """A short plain-text summary: status, cost, each run's air (with its density altitude),
     RMS against noise (in race units or SI), warnings."""
     colloc = getattr(res, "cost_collocation", float("nan"))
+    # (an optimum only when the collocation converged: after its fallback, a failed stage's)
+    optimum = math.isfinite(colloc) and getattr(getattr(res, "solution", None), "fallback",
+                                                None) is None
     cost = f"cost {res.cost:.6g}" + (" simulated" if res.polished else "") + (
-        f" (collocation optimum {colloc:.6g})" if res.polished and math.isfinite(colloc)
-        else "")
+        f" (collocation optimum {colloc:.6g})" if res.polished and optimum else "")
     out = [f"status: {res.status} ({'converged' if res.success else 'NOT converged'}), "
            f"{_steps(res)}, {cost}, {res.wall_s:.1f} s"]
     for r in res.runs:

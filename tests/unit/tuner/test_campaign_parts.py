@@ -30,6 +30,8 @@ def _part(tmp: Path, name: str, runs: list[str], k: int | None, n: int = 2,
 
 
 def test_a_part_counts_from_zero():
+    out = _run("--part", "3/4", "-n", "2", "--no-peer")  # a part with no run of the campaign
+    assert out.returncode == 2 and "no runs" in out.stderr
     for bad in ("2/2", "-1/2", "x"):
         out = _run("--part", bad, "-n", "1", "--no-peer")
         assert out.returncode == 2 and "--part" in out.stderr.splitlines()[-1]
@@ -46,6 +48,12 @@ def test_merge_refuses_parts_that_are_not_one_campaign(tmp_path):
     other = _part(tmp_path, "c.json", ["camp02"], 1, seed=8)
     out = _run("--merge", a, other)
     assert out.returncode == 1 and "different campaigns" in out.stderr
+    short = _part(tmp_path, "e.json", ["camp02"], 1)  # a part stopped after one run
+    out = _run("--merge", a, short)
+    assert out.returncode == 1 and "holds 1 of its 2 runs" in out.stderr
+    (tmp_path / "bad.json").write_text("{not json")
+    out = _run("--merge", a, str(tmp_path / "bad.json"))
+    assert out.returncode == 1 and "bad.json" in out.stderr and "Traceback" not in out.stderr
     # control: the two parts of one campaign merge, and their four runs are summarised
     b = _part(tmp_path, "d.json", ["camp02", "camp04"], 1)
     out = _run("--merge", a, b)

@@ -49,3 +49,8 @@ def test_the_status_line_counts_what_each_method_did():
     line = summary_text(coll).splitlines()[0]
     assert "41 IPOPT iterations + 3 LM steps" in line
     assert "(collocation optimum 377.9)" in line
+    # a collocation that failed, its shooting fallback kept (converged or not): no optimum
+    # (a failed stage's cost), the fallback's steps
+    coll.solution = Ns(polish=None, fallback=Ns(iterations=60))
+    line = summary_text(coll).splitlines()[0]
+    assert "41 IPOPT iterations + 60 LM steps" in line and "optimum" not in line
