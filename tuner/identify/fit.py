@@ -261,8 +261,9 @@ def fit(runs: Sequence, free: str | Sequence[str], *,
     the collocation's point and the prior (``shooting.py``); the result says which won.
     A joint fit of several runs starts with shooting over all of them, in ``workers``
     processes (default one per core, ``run_pool.py``), and falls back to the collocation.
-    One run (``first="shooting"``): single shooting over the growing windows first (ending
-    off the floor or unconverged, again over the ladder in halves), kept when it ends at
+    One run (``first="shooting"``): single shooting over the growing windows first (after a
+    window that ran out off its own floor, or ending off the floor or unconverged, over the
+    ladder in halves too), kept when it ends at
     the log's own noise floor, or off it when both ladders end at the same cost and follow
     the launch (``_shooting_first``); ``first="collocation"``
     goes straight to the collocation."""
@@ -460,6 +461,12 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
                                    coarse_max_iter=JOINT_COARSE_MAX_ITER)
     ran_out = not all(ok for _, ok in points[1:])  # a window after the first did not arrive
     second, halved = None, False
+
+    def in_halves():  # the ladder in halves, from the first window's point, judged
+        sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its, z0=points[0][0],
+                                    log=log)
+        return _settle(prob, sh2, target, log, " (finer windows)")
+
     if ran_out and len(finer) > len(stages) and _window_off_floor(prob, target, stages,
                                                                   points, log):
         # a step of the ladder too long for this run: the ladder in halves from the first
@@ -467,9 +474,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
         if log:
             log(f"  a window ran out of Jacobians off its floor: the ladder in halves "
                 f"first, over windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
-        sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
-                                    z0=points[0][0], log=log)
-        second = _settle(prob, sh2, target, log, " (finer windows)")
+        second = in_halves()
         if second[2] == "":  # at the floor: the first ladder's whole run is not needed
             (sh, r, why, launch_ok), halved = second, True
     if not halved:  # the first ladder's whole run, from its last window
@@ -488,9 +493,7 @@ def _shooting_first(runs, params, *, groups, win, sigma, channels, intervals_per
                     log(f"  shooting ends "
                         f"{f'off the noise floor ({why})' if why else 'unconverged'}: again over "
                         f"windows to {', '.join(f'{b:g}' for _, b, _ in finer)} s")
-                sh2 = shooting_mod.windowed(prob, target, finer[1:], max_iter=its,
-                                            z0=points[0][0], log=log)
-                second = _settle(prob, sh2, target, log, " (finer windows)")
+                second = in_halves()
             sh2, r2, why2, launch2 = second
             # the same fit twice: both converged, both follow the launch, at the same cost
             agree = (r is not None and r2 is not None and launch_ok and launch2
